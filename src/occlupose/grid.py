@@ -1,0 +1,422 @@
+"""Stage 1 (paper III-A): a 3D occupancy grid whose cells are 3-state hidden Markov models.
+
+Each cell holds the posterior ``Q_t = (p(O), p(M), p(E))`` over the states static-occupied (O),
+moving-occupied (M) and empty (E). Per frame and camera the cell centre is projected into the depth
+image, ``epsilon = d - l`` (measured depth minus the cell's depth, both along the optical axis) gives
+the observation ``f(epsilon)``, and the normalised forward update ``Q_t = Q_{t-1}^T A B_t`` runs.
+The same pass classifies each cell by MAP and records whether each camera sees it.
+
+``f`` (the paper's missing Fig. 3) is documented in ``docs/decisions.md``:
+
+* ``|epsilon| <= tau``: the measured surface lies in the cell, ``f = f_occupied``;
+* ``epsilon > tau + ramp``: the ray passes through the cell to a farther surface, ``f = f_free``;
+* ``epsilon < -tau - ramp`` (the cell is behind the surface), no reading, or outside the image:
+  ``f = f_unknown`` (0.5, uninformative);
+* linear ramps between, so ``f`` is continuous.
+
+``tau = band_cells * resolution + noise_sigmas * sigma_z(d)`` with the Kinect axial noise of
+Nguyen et al. (2012), ``sigma_z(d) = a + b (d - z0)^2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._jit import njit_parallel, prange
+from ._validate import check_float_depth
+from .camera import Camera
+
+__all__ = [
+    "GridBox",
+    "HMMParams",
+    "ObservationParams",
+    "GridConfig",
+    "OccupancyGrid",
+    "STATIC",
+    "MOVING",
+    "EMPTY",
+    "UNKNOWN",
+    "VISIBLE",
+    "HIDDEN",
+]
+
+#: Cell states, in the order of the posterior's last axis (paper: O, M, E).
+STATIC, MOVING, EMPTY = 0, 1, 2
+#: Per-cell visibility codes.
+UNKNOWN, VISIBLE, HIDDEN = 0, 1, 2
+
+
+def _vector3(value, what: str) -> tuple[float, float, float]:
+    array = np.asarray(value, dtype=np.float64) if not isinstance(value, str) else None
+    if array is None or array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise ValueError(f"Expected {what} as 3 finite numbers (x, y, z metres), got {value!r}")
+    return tuple(float(v) for v in array)
+
+
+@dataclass(frozen=True)
+class GridBox:
+    """An axis-aligned box in the world frame cut into cubic cells of ``resolution_m``."""
+
+    min_m: tuple[float, float, float]
+    max_m: tuple[float, float, float]
+    resolution_m: float = 0.05
+
+    def __post_init__(self):
+        object.__setattr__(self, "min_m", _vector3(self.min_m, "grid min_m"))
+        object.__setattr__(self, "max_m", _vector3(self.max_m, "grid max_m"))
+        res = self.resolution_m
+        if isinstance(res, bool) or not isinstance(res, (int, float)) or not np.isfinite(res) or not 0.001 <= res <= 10:
+            raise ValueError(f"Expected resolution_m between 0.001 and 10 metres, got {res!r}")
+        object.__setattr__(self, "resolution_m", float(res))
+        if any(hi <= lo for lo, hi in zip(self.min_m, self.max_m)):
+            raise ValueError(f"Expected grid max_m > min_m on every axis, got min_m {self.min_m} and max_m {self.max_m}")
+        cells = int(np.prod(self.shape, dtype=np.int64))
+        if cells > 200_000_000:
+            raise ValueError(f"Expected at most 200 million cells, got {cells} (box {self.min_m}..{self.max_m} at {res} m)")
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(nx, ny, nz)``: number of cells per axis (the box is rounded up to whole cells)."""
+        extent = np.subtract(self.max_m, self.min_m) / self.resolution_m
+        return tuple(int(n) for n in np.maximum(1, np.ceil(extent - 1e-9)))
+
+    @property
+    def n_cells(self) -> int:
+        return int(np.prod(self.shape))
+
+    def cell_centres(self, index) -> np.ndarray:
+        """Integer cell indices ``(..., 3)`` to world coordinates of their centres ``(..., 3)``."""
+        return np.asarray(self.min_m) + (np.asarray(index, dtype=np.float64) + 0.5) * self.resolution_m
+
+    def index_of(self, points_world) -> np.ndarray:
+        """World points ``(..., 3)`` to cell indices ``(..., 3)`` int64; -1 on every axis when outside."""
+        index = np.floor((np.asarray(points_world, dtype=np.float64) - self.min_m) / self.resolution_m)
+        inside = np.all((index >= 0) & (index < self.shape), axis=-1)
+        index = np.where(inside[..., None], index, -1)
+        return index.astype(np.int64)
+
+
+@dataclass(frozen=True)
+class HMMParams:
+    """Transition probabilities of paper III-A (Fig. 4), with the paper's values (section IV).
+
+    ``alpha``: O -> E, ``beta``: E -> M, ``gamma``: M -> E, ``psi``: M -> O.
+    """
+
+    alpha: float = 0.01
+    beta: float = 0.1
+    gamma: float = 0.4
+    psi: float = math.exp(-38.0)
+
+    def __post_init__(self):
+        for name in ("alpha", "beta", "gamma", "psi"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 < value < 1.0:
+                raise ValueError(f"Expected {name} a probability strictly between 0 and 1, got {value!r}")
+        if self.gamma + self.psi >= 1.0:
+            raise ValueError(f"Expected gamma + psi < 1 (row M of A), got {self.gamma + self.psi}")
+
+    @property
+    def transition_matrix(self) -> np.ndarray:
+        """``A[i, j] = p(c_t = j | c_{t-1} = i)`` over (O, M, E); each row sums to 1."""
+        a, b, g, p = self.alpha, self.beta, self.gamma, self.psi
+        return np.array([[1.0 - a, 0.0, a], [p, 1.0 - g - p, g], [0.0, b, 1.0 - b]])
+
+
+@dataclass(frozen=True)
+class ObservationParams:
+    """The observation function ``f(epsilon)`` (our reading of the paper's Fig. 3)."""
+
+    f_occupied: float = 0.95
+    f_free: float = 0.05
+    f_unknown: float = 0.5
+    band_cells: float = 0.75
+    ramp_cells: float = 0.5
+    noise_sigmas: float = 2.0
+    noise_a_m: float = 0.0012
+    noise_b_per_m: float = 0.0019
+    noise_z0_m: float = 0.4
+
+    def __post_init__(self):
+        for name in ("f_occupied", "f_free", "f_unknown"):
+            value = getattr(self, name)
+            if not 0.0 < value < 1.0:
+                raise ValueError(f"Expected {name} strictly between 0 and 1, got {value!r}")
+        if not self.f_free < self.f_unknown < self.f_occupied:
+            raise ValueError(
+                "Expected f_free < f_unknown < f_occupied, got "
+                f"{self.f_free}, {self.f_unknown}, {self.f_occupied}"
+            )
+        for name in ("band_cells", "ramp_cells", "noise_sigmas", "noise_a_m", "noise_b_per_m", "noise_z0_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Expected {name} >= 0, got {getattr(self, name)!r}")
+
+    def as_array(self, resolution_m: float) -> np.ndarray:
+        """Packed for the kernel: f_occ, f_free, f_unk, band (m), ramp (m), sigmas, a, b, z0."""
+        return np.array(
+            [self.f_occupied, self.f_free, self.f_unknown, self.band_cells * resolution_m,
+             max(self.ramp_cells * resolution_m, 1e-6), self.noise_sigmas, self.noise_a_m,
+             self.noise_b_per_m, self.noise_z0_m],
+            dtype=np.float64,
+        )
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """Everything stage 1 needs besides the box and the cameras.
+
+    ``floor`` keeps every probability above a tiny value so that hours of frames never produce
+    denormals or zeros (both are slow, and zero would make a state unreachable).
+    """
+
+    hmm: HMMParams = field(default_factory=HMMParams)
+    observation: ObservationParams = field(default_factory=ObservationParams)
+    floor: float = 1e-30
+    initial: tuple[float, float, float] = (1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0)
+
+    def __post_init__(self):
+        if not 0.0 < self.floor < 1e-6:
+            raise ValueError(f"Expected floor between 0 and 1e-6, got {self.floor!r}")
+        initial = np.asarray(self.initial, dtype=np.float64)
+        if initial.shape != (3,) or (initial < 0).any() or abs(initial.sum() - 1.0) > 1e-6:
+            raise ValueError(f"Expected initial as 3 probabilities (O, M, E) summing to 1, got {self.initial!r}")
+
+
+def pack_cameras(cameras) -> np.ndarray:
+    """``(n_cameras, 21)`` float64 rows: R_camera_world (9), t (3), fx, fy, cx, cy, k1, k2, p1, p2, k3."""
+    rows = []
+    for camera in cameras:
+        k = camera.intrinsics
+        t_cw = camera.T_camera_world
+        rows.append(np.concatenate([t_cw[:3, :3].ravel(), t_cw[:3, 3], [k.fx, k.fy, k.cx, k.cy], k.distortion]))
+    return np.array(rows, dtype=np.float64).reshape(len(rows), 21)
+
+
+@njit_parallel
+def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, trans, obs, floor, m_stats):
+    """One forward step of every cell's HMM; see the module docstring. Also fills ``m_stats``.
+
+    q : (nx, ny, nz, 3) float32, updated in place; state, vis : (nx, ny, nz) uint8;
+    vis_cam : (n_cam, nx, ny, nz) uint8; cams : (n_cam, 21); sizes : (n_cam, 2) int64 (W, H);
+    depths : (n_cam, H, W) float32 metres; trans : (3, 3); obs : (9,); m_stats : (nx, 5) int64
+    (count of M cells, min y, max y, min z, max z) per x slab.
+    """
+    nx, ny, nz = state.shape
+    n_cam = cams.shape[0]
+    f_occ, f_free, f_unk, band, ramp = obs[0], obs[1], obs[2], obs[3], obs[4]
+    n_sig, na, nb, nz0 = obs[5], obs[6], obs[7], obs[8]
+    a00, a02 = trans[0, 0], trans[0, 2]
+    a10, a11, a12 = trans[1, 0], trans[1, 1], trans[1, 2]
+    a21, a22 = trans[2, 1], trans[2, 2]
+    distorted = np.zeros(n_cam, dtype=np.bool_)
+    for c in range(n_cam):
+        for k in range(16, 21):
+            if cams[c, k] != 0.0:
+                distorted[c] = True
+    inv_ramp = 1.0 / ramp
+    for ix in prange(nx):
+        count, ymin, ymax, zmin, zmax = 0, ny, -1, nz, -1
+        wx = origin[0] + (ix + 0.5) * res
+        base = np.empty((n_cam, 3))
+        for iy in range(ny):
+            wy = origin[1] + (iy + 0.5) * res
+            wz0 = origin[2] + 0.5 * res
+            for c in range(n_cam):
+                for r in range(3):
+                    base[c, r] = cams[c, 3 * r] * wx + cams[c, 3 * r + 1] * wy + cams[c, 3 * r + 2] * wz0 + cams[c, 9 + r]
+            for iz in range(nz):
+                like_occ = 1.0
+                like_emp = 1.0
+                any_visible = False
+                any_hidden = False
+                for c in range(n_cam):
+                    step = iz * res
+                    x = base[c, 0] + cams[c, 2] * step
+                    y = base[c, 1] + cams[c, 5] * step
+                    z = base[c, 2] + cams[c, 8] * step
+                    f = f_unk
+                    code = UNKNOWN
+                    if z > 1e-6:
+                        inv_z = 1.0 / z
+                        xn = x * inv_z
+                        yn = y * inv_z
+                        if distorted[c]:
+                            r2 = xn * xn + yn * yn
+                            radial = 1.0 + r2 * (cams[c, 16] + r2 * (cams[c, 17] + r2 * cams[c, 20]))
+                            xd = xn * radial + 2.0 * cams[c, 18] * xn * yn + cams[c, 19] * (r2 + 2.0 * xn * xn)
+                            yd = yn * radial + cams[c, 18] * (r2 + 2.0 * yn * yn) + 2.0 * cams[c, 19] * xn * yn
+                            xn = xd
+                            yn = yd
+                        u = cams[c, 12] * xn + cams[c, 14] + 0.5
+                        v = cams[c, 13] * yn + cams[c, 15] + 0.5
+                        if u >= 0.0 and v >= 0.0 and u < sizes[c, 0] and v < sizes[c, 1]:
+                            d = depths[c, int(v), int(u)]
+                            if d > 0.0:
+                                eps = d - z
+                                tau = band + n_sig * (na + nb * (d - nz0) * (d - nz0))
+                                if eps > tau:
+                                    code = VISIBLE
+                                    f = f_free if eps >= tau + ramp else f_occ + (f_free - f_occ) * (eps - tau) * inv_ramp
+                                elif eps >= -tau:
+                                    code = VISIBLE
+                                    f = f_occ
+                                else:
+                                    code = HIDDEN
+                                    f = f_unk if eps <= -tau - ramp else f_occ + (f_unk - f_occ) * (-eps - tau) * inv_ramp
+                    vis_cam[c, ix, iy, iz] = code
+                    any_visible = any_visible or code == VISIBLE
+                    any_hidden = any_hidden or code == HIDDEN
+                    like_occ *= f
+                    like_emp *= 1.0 - f
+                if n_cam > 1:
+                    vis[ix, iy, iz] = VISIBLE if any_visible else (HIDDEN if any_hidden else UNKNOWN)
+                po = q[ix, iy, iz, 0]
+                pm = q[ix, iy, iz, 1]
+                pe = q[ix, iy, iz, 2]
+                no = max((po * a00 + pm * a10) * like_occ, floor)
+                nm = max((pm * a11 + pe * a21) * like_occ, floor)
+                ne = max((po * a02 + pm * a12 + pe * a22) * like_emp, floor)
+                norm = 1.0 / (no + nm + ne)
+                q[ix, iy, iz, 0] = no * norm
+                q[ix, iy, iz, 1] = nm * norm
+                q[ix, iy, iz, 2] = ne * norm
+                if nm > no and nm >= ne:
+                    state[ix, iy, iz] = MOVING
+                    count += 1
+                    ymin = min(ymin, iy)
+                    ymax = max(ymax, iy)
+                    zmin = min(zmin, iz)
+                    zmax = max(zmax, iz)
+                elif no >= ne:
+                    state[ix, iy, iz] = STATIC
+                else:
+                    state[ix, iy, iz] = EMPTY
+        m_stats[ix, 0] = count
+        m_stats[ix, 1] = ymin
+        m_stats[ix, 2] = ymax
+        m_stats[ix, 3] = zmin
+        m_stats[ix, 4] = zmax
+
+
+class OccupancyGrid:
+    """The occupancy grid of stage 1, observed by one or more fixed cameras.
+
+    Parameters
+    ----------
+    box : GridBox
+    cameras : sequence of Camera
+        Every camera's depth image updates the grid (its likelihoods multiply).
+    config : GridConfig
+    """
+
+    def __init__(self, box: GridBox, cameras, config: GridConfig = GridConfig()):
+        cameras = list(cameras)
+        if not cameras or not all(isinstance(c, Camera) for c in cameras):
+            raise ValueError(f"Expected one or more Camera objects, got {cameras!r}")
+        if len({c.name for c in cameras}) != len(cameras):
+            raise ValueError(f"Expected distinct camera names, got {[c.name for c in cameras]}")
+        self.box, self.cameras, self.config = box, cameras, config
+        shape = box.shape
+        self._q = np.empty(shape + (3,), dtype=np.float32)
+        self._q[...] = np.asarray(config.initial, dtype=np.float32)
+        self._state = np.full(shape, EMPTY, dtype=np.uint8)
+        self._vis_cam = np.zeros((len(cameras),) + shape, dtype=np.uint8)
+        # With one camera the combined visibility is that camera's: the kernel skips the copy.
+        self._vis = self._vis_cam[0] if len(cameras) == 1 else np.zeros(shape, dtype=np.uint8)
+        self._m_stats = np.zeros((shape[0], 5), dtype=np.int64)
+        self._cams = pack_cameras(cameras)
+        self._sizes = np.array([[c.intrinsics.width, c.intrinsics.height] for c in cameras], dtype=np.int64)
+        h = max(c.intrinsics.height for c in cameras)
+        w = max(c.intrinsics.width for c in cameras)
+        self._depths = np.zeros((len(cameras), h, w), dtype=np.float32) if len(cameras) > 1 else None
+        self._origin = np.asarray(box.min_m, dtype=np.float64)
+        self._trans = config.hmm.transition_matrix
+        self._obs = config.observation.as_array(box.resolution_m)
+        self.frames_seen = 0
+
+    def update(self, depth_m) -> None:
+        """Run one HMM step of every cell from one depth image per camera (metres, 0 = no reading).
+
+        ``depth_m`` is a mapping camera name -> ``(H, W)`` float array, or a list in camera order.
+        """
+        images = self._images_in_camera_order(depth_m)
+        if len(images) == 1:
+            depths = np.ascontiguousarray(images[0], dtype=np.float32)[None]
+        else:
+            depths = self._depths
+            for c, (camera, image) in enumerate(zip(self.cameras, images)):
+                h, w = camera.shape
+                depths[c, :h, :w] = image
+        _update_kernel(self._q, self._state, self._vis_cam, self._vis, self._origin, self.box.resolution_m,
+                       self._cams, self._sizes, depths, self._trans, self._obs, self.config.floor, self._m_stats)
+        self.frames_seen += 1
+
+    def _images_in_camera_order(self, depth_m) -> list[np.ndarray]:
+        if isinstance(depth_m, dict):
+            missing = [c.name for c in self.cameras if c.name not in depth_m]
+            if missing:
+                raise ValueError(f"Expected a depth image for every camera {[c.name for c in self.cameras]}, missing {missing}")
+            depth_m = [depth_m[c.name] for c in self.cameras]
+        elif isinstance(depth_m, np.ndarray) and len(self.cameras) == 1 and depth_m.ndim == 2:
+            depth_m = [depth_m]
+        depth_m = list(depth_m)
+        if len(depth_m) != len(self.cameras):
+            raise ValueError(f"Expected {len(self.cameras)} depth images, got {len(depth_m)}")
+        images = []
+        for camera, image in zip(self.cameras, depth_m):
+            image = np.asarray(image)
+            if image.shape != camera.shape:
+                raise ValueError(f"Expected a depth image of shape {camera.shape} for camera {camera.name!r}, got {image.shape}")
+            if not np.issubdtype(image.dtype, np.floating):
+                raise ValueError(f"Expected depth in metres as a float array for camera {camera.name!r}, got dtype {image.dtype}")
+            check_float_depth(image, f"depth of camera {camera.name!r}")
+            images.append(image)
+        return images
+
+    @property
+    def posterior(self) -> np.ndarray:
+        """``(nx, ny, nz, 3)`` float32 read-only view of ``p(O), p(M), p(E)`` per cell."""
+        view = self._q.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def state(self) -> np.ndarray:
+        """``(nx, ny, nz)`` uint8 MAP state per cell: STATIC, MOVING or EMPTY (read-only view)."""
+        view = self._state.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def visibility(self) -> np.ndarray:
+        """``(nx, ny, nz)`` uint8: VISIBLE if any camera sees the cell, else HIDDEN if any camera's
+        measured surface is in front of it, else UNKNOWN (outside every image or no reading)."""
+        view = self._vis.view()
+        view.setflags(write=False)
+        return view
+
+    def visibility_of(self, camera_name: str) -> np.ndarray:
+        """``(nx, ny, nz)`` uint8 visibility codes as seen by one camera."""
+        names = [c.name for c in self.cameras]
+        if camera_name not in names:
+            raise ValueError(f"Expected a camera name among {names}, got {camera_name!r}")
+        view = self._vis_cam[names.index(camera_name)].view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def moving_count(self) -> int:
+        return int(self._m_stats[:, 0].sum())
+
+    def moving_bounds(self) -> tuple[slice, slice, slice] | None:
+        """The smallest index box holding every MOVING cell, or None when there is none."""
+        stats = self._m_stats
+        rows = np.flatnonzero(stats[:, 0] > 0)
+        if rows.size == 0:
+            return None
+        sel = stats[rows]
+        return (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(sel[:, 1].min()), int(sel[:, 2].max()) + 1),
+                slice(int(sel[:, 3].min()), int(sel[:, 4].max()) + 1))

@@ -1,0 +1,261 @@
+"""Stage 2 (paper III-B): connected components of the moving cells, tracked by centre of mass.
+
+Per frame:
+
+1. the MOVING cells of the grid are labelled by 3D connected components (``scipy.ndimage.label``
+   on the smallest index box that holds them all, 26-connectivity by default); components with
+   fewer than ``min_cells`` cells are dropped as noise;
+2. each component's centre of mass and bounding box are computed in world metres;
+3. :class:`LabelTracker` matches the components to the labels of the previous frames by nearest
+   centre of mass under ``match_distance_m`` (one-to-one, closest pairs first), so IDs persist;
+   unmatched components get new IDs; a label unmatched for more than ``max_missed_frames``
+   frames is dropped;
+4. :func:`label_image` back-projects every pixel of a camera's depth image into the grid and keeps
+   it when its cell belongs to a label: the per-label depth images of the paper's Fig. 2(d).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from ._jit import njit_parallel, prange
+from .camera import Camera
+from .grid import MOVING, GridBox, OccupancyGrid
+
+__all__ = ["LabellingParams", "Component", "Label", "LabelFrame", "LabelTracker", "Labeller",
+           "find_components", "label_image"]
+
+_STRUCTURES = {6: 1, 18: 2, 26: 3}
+
+
+@dataclass(frozen=True)
+class LabellingParams:
+    """Parameters of stage 2. ``connectivity`` is 6, 18 or 26 (face, edge, corner neighbours)."""
+
+    connectivity: int = 26
+    min_cells: int = 20
+    match_distance_m: float = 0.5
+    max_missed_frames: int = 15
+
+    def __post_init__(self):
+        if self.connectivity not in _STRUCTURES:
+            raise ValueError(f"Expected connectivity 6, 18 or 26, got {self.connectivity!r}")
+        if not isinstance(self.min_cells, int) or self.min_cells < 1:
+            raise ValueError(f"Expected min_cells an integer >= 1, got {self.min_cells!r}")
+        if not self.match_distance_m > 0:
+            raise ValueError(f"Expected match_distance_m > 0 (metres), got {self.match_distance_m!r}")
+        if not isinstance(self.max_missed_frames, int) or self.max_missed_frames < 0:
+            raise ValueError(f"Expected max_missed_frames an integer >= 0, got {self.max_missed_frames!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Component:
+    """One connected component of MOVING cells in one frame (world metres)."""
+
+    index: int  # its value in the component volume, 1..n
+    n_cells: int
+    centre_m: np.ndarray  # (3,)
+    bbox_min_m: np.ndarray  # (3,) lower corner of the lowest cell
+    bbox_max_m: np.ndarray  # (3,) upper corner of the highest cell
+
+
+@dataclass(frozen=True, eq=False)
+class Label:
+    """A tracked label: a component with a persistent ``id``."""
+
+    id: int
+    n_cells: int
+    centre_m: np.ndarray
+    bbox_min_m: np.ndarray
+    bbox_max_m: np.ndarray
+    age_frames: int  # frames since the label was first seen
+
+
+@dataclass(frozen=True, eq=False)
+class LabelFrame:
+    """Stage 2's output for one frame.
+
+    ``volume`` holds, for the cells in the index box ``offset .. offset + volume.shape``, the label
+    ID (0 = no label); ``masks`` maps camera name to a ``(H, W)`` int32 image of label IDs.
+    """
+
+    labels: tuple[Label, ...]
+    volume: np.ndarray
+    offset: tuple[int, int, int]
+    masks: dict = field(default_factory=dict)
+
+    def mask(self, label_id: int, camera_name: str) -> np.ndarray:
+        """``(H, W)`` bool: the pixels of ``camera_name`` that belong to label ``label_id``."""
+        return self.masks[camera_name] == label_id
+
+
+def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: LabellingParams = LabellingParams()):
+    """Label the connected components of a boolean cell volume.
+
+    ``moving : (a, b, c) bool`` is the part of the grid starting at cell ``offset``. Returns the
+    component volume ``(a, b, c) int32`` (components below ``min_cells`` removed, the others
+    numbered 1..n) and the list of :class:`Component`.
+    """
+    structure = ndimage.generate_binary_structure(3, _STRUCTURES[params.connectivity])
+    volume, n = ndimage.label(moving, structure=structure)
+    if n == 0:
+        return volume.astype(np.int32), []
+    flat = volume.ravel()
+    sizes = np.bincount(flat, minlength=n + 1)
+    keep = sizes >= params.min_cells
+    keep[0] = False
+    remap = np.zeros(n + 1, dtype=np.int32)
+    remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    volume = remap[volume]
+    if not keep.any():
+        return volume, []
+    index = np.nonzero(volume)
+    values = volume[index]
+    m = int(keep.sum())
+    counts = np.bincount(values, minlength=m + 1)[1:]
+    res, origin = box.resolution_m, np.asarray(box.min_m)
+    components = []
+    centres = np.stack([np.bincount(values, weights=index[a], minlength=m + 1)[1:] for a in range(3)], axis=1)
+    centres = origin + (centres / counts[:, None] + np.asarray(offset) + 0.5) * res
+    for i, slices in enumerate(ndimage.find_objects(volume, max_label=m)):
+        low = np.array([s.start for s in slices]) + offset
+        high = np.array([s.stop for s in slices]) + offset
+        components.append(Component(i + 1, int(counts[i]), centres[i], origin + low * res, origin + high * res))
+    return volume, components
+
+
+@dataclass
+class _Track:
+    id: int
+    centre_m: np.ndarray
+    first_frame: int
+    missed: int = 0
+
+
+class LabelTracker:
+    """Keeps label IDs across frames by nearest centre of mass (paper III-B)."""
+
+    def __init__(self, params: LabellingParams = LabellingParams()):
+        self.params = params
+        self._tracks: list[_Track] = []
+        self._next_id = 1
+        self._frame = -1
+
+    @property
+    def active_ids(self) -> tuple[int, ...]:
+        """IDs of every label still kept, seen this frame or missed for at most ``max_missed_frames``."""
+        return tuple(t.id for t in self._tracks)
+
+    def update(self, components: list[Component]) -> dict[int, int]:
+        """Match this frame's components; returns ``{component.index: label id}``."""
+        self._frame += 1
+        pairs = []
+        for ci, comp in enumerate(components):
+            for ti, track in enumerate(self._tracks):
+                dist = float(np.linalg.norm(comp.centre_m - track.centre_m))
+                if dist <= self.params.match_distance_m:
+                    pairs.append((dist, ci, ti))
+        pairs.sort()
+        assigned: dict[int, int] = {}
+        used_tracks: set[int] = set()
+        for _, ci, ti in pairs:
+            if ci in assigned or ti in used_tracks:
+                continue
+            assigned[ci] = ti
+            used_tracks.add(ti)
+        for ci, comp in enumerate(components):
+            if ci in assigned:
+                track = self._tracks[assigned[ci]]
+                track.centre_m, track.missed = comp.centre_m, 0
+            else:
+                self._tracks.append(_Track(self._next_id, comp.centre_m, self._frame))
+                assigned[ci] = len(self._tracks) - 1
+                self._next_id += 1
+        ids = {comp.index: self._tracks[assigned[ci]].id for ci, comp in enumerate(components)}
+        seen = set(ids.values())
+        for track in self._tracks:
+            if track.id not in seen:
+                track.missed += 1
+        self._tracks = [t for t in self._tracks if t.missed <= self.params.max_missed_frames]
+        return ids
+
+    def age_of(self, label_id: int) -> int:
+        for track in self._tracks:
+            if track.id == label_id:
+                return self._frame - track.first_frame
+        raise ValueError(f"Expected an active label id among {self.active_ids}, got {label_id!r}")
+
+
+@njit_parallel
+def _label_image_kernel(depth, rays, t_wc, origin, res, volume, offset, out):
+    height, width = depth.shape
+    sa, sb, sc = volume.shape
+    for v in prange(height):
+        for u in range(width):
+            d = depth[v, u]
+            label = 0
+            if d > 0.0:
+                xc = rays[v, u, 0] * d
+                yc = rays[v, u, 1] * d
+                i = int(np.floor((t_wc[0, 0] * xc + t_wc[0, 1] * yc + t_wc[0, 2] * d + t_wc[0, 3] - origin[0]) / res)) - offset[0]
+                j = int(np.floor((t_wc[1, 0] * xc + t_wc[1, 1] * yc + t_wc[1, 2] * d + t_wc[1, 3] - origin[1]) / res)) - offset[1]
+                k = int(np.floor((t_wc[2, 0] * xc + t_wc[2, 1] * yc + t_wc[2, 2] * d + t_wc[2, 3] - origin[2]) / res)) - offset[2]
+                if 0 <= i < sa and 0 <= j < sb and 0 <= k < sc:
+                    label = volume[i, j, k]
+            out[v, u] = label
+
+
+def label_image(camera: Camera, depth_m: np.ndarray, box: GridBox, volume: np.ndarray, offset=(0, 0, 0)) -> np.ndarray:
+    """Per-pixel label of a depth image (paper Fig. 2d).
+
+    Each pixel with a reading is back-projected to 3D (``camera.ray_map`` times depth), looked up in
+    the grid, and given the value of ``volume`` (``(a, b, c)`` int32 covering cells from ``offset``)
+    at that cell; 0 elsewhere. Returns ``(H, W)`` int32.
+    """
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    if depth.shape != camera.shape:
+        raise ValueError(f"Expected a depth image of shape {camera.shape} for camera {camera.name!r}, got {depth.shape}")
+    volume = np.ascontiguousarray(volume, dtype=np.int32)
+    if volume.ndim != 3:
+        raise ValueError(f"Expected a 3D label volume, got shape {volume.shape}")
+    out = np.empty(camera.shape, dtype=np.int32)
+    _label_image_kernel(depth, camera.ray_map, np.asarray(camera.T_world_camera), np.asarray(box.min_m, dtype=np.float64),
+                        box.resolution_m, volume, np.asarray(offset, dtype=np.int64), out)
+    return out
+
+
+class Labeller:
+    """Stage 2 end to end: components of the grid's MOVING cells, tracked IDs and per-camera masks."""
+
+    def __init__(self, params: LabellingParams = LabellingParams()):
+        self.params = params
+        self.tracker = LabelTracker(params)
+
+    def step(self, grid: OccupancyGrid, depth_m: dict | None = None) -> LabelFrame:
+        """Label ``grid``'s current MOVING cells; with ``depth_m`` (camera name -> image) also the masks."""
+        bounds = grid.moving_bounds()
+        if bounds is None:
+            volume, offset, components = np.zeros((0, 0, 0), dtype=np.int32), (0, 0, 0), []
+        else:
+            offset = tuple(s.start for s in bounds)
+            volume, components = find_components(grid.state[bounds] == MOVING, grid.box, offset, self.params)
+        ids = self.tracker.update(components)
+        id_volume = np.zeros(len(components) + 1, dtype=np.int32)
+        for index, label_id in ids.items():
+            id_volume[index] = label_id
+        volume = id_volume[volume]
+        labels = tuple(
+            Label(ids[c.index], c.n_cells, c.centre_m, c.bbox_min_m, c.bbox_max_m, self.tracker.age_of(ids[c.index]))
+            for c in components
+        )
+        masks = {}
+        if depth_m is not None:
+            for camera in grid.cameras:
+                if volume.size == 0:
+                    masks[camera.name] = np.zeros(camera.shape, dtype=np.int32)
+                else:
+                    masks[camera.name] = label_image(camera, depth_m[camera.name], grid.box, volume, offset)
+        return LabelFrame(labels, volume, offset, masks)

@@ -1,0 +1,159 @@
+"""Stage 2 (paper III-B): connected components of the moving cells, label tracking, per-label masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import naive
+from occlupose.camera import Camera, Intrinsics
+from occlupose.grid import MOVING, GridBox, OccupancyGrid
+from occlupose.labelling import Labeller, LabellingParams, LabelTracker, find_components, label_image
+from occlupose.scene import Blob, Box, Scene
+
+BOX = GridBox((0.0, 0.0, 0.0), (2.0, 2.0, 1.0), 0.05)
+
+
+def blob_volume(centres, radius_cells=3, shape=BOX.shape):
+    grid = np.indices(shape).transpose(1, 2, 3, 0)
+    moving = np.zeros(shape, dtype=bool)
+    for c in centres:
+        moving |= np.linalg.norm(grid - np.asarray(c), axis=-1) <= radius_cells
+    return moving
+
+
+def test_three_voxels_by_hand():
+    moving = np.zeros((3, 3, 3), bool)
+    moving[0, 0, 0] = moving[1, 1, 1] = True  # corner neighbours
+    moving[2, 2, 0] = True  # not touching (1, 1, 1)? it does: dx = dy = 1, dz = 1
+    box = GridBox((0, 0, 0), (0.15, 0.15, 0.15), 0.05)
+    _, comps26 = find_components(moving, box, params=LabellingParams(min_cells=1))
+    _, comps6 = find_components(moving, box, params=LabellingParams(min_cells=1, connectivity=6))
+    assert [c.n_cells for c in comps26] == [3]
+    assert sorted(c.n_cells for c in comps6) == [1, 1, 1]
+    np.testing.assert_allclose(comps26[0].centre_m, (np.array([0, 1, 2]).mean() * 0.05 + 0.025,
+                                                     np.array([0, 1, 2]).mean() * 0.05 + 0.025,
+                                                     np.array([0, 1, 0]).mean() * 0.05 + 0.025))
+
+
+def test_two_separated_blobs_get_two_labels_with_centres_and_boxes():
+    moving = blob_volume([(10, 10, 10), (30, 30, 10)])
+    volume, comps = find_components(moving, BOX)
+    assert len(comps) == 2
+    centres = sorted(tuple(np.round(c.centre_m, 3)) for c in comps)
+    np.testing.assert_allclose(centres, [(0.525, 0.525, 0.525), (1.525, 1.525, 0.525)], atol=1e-9)
+    for c in comps:
+        assert np.all(c.bbox_min_m <= c.centre_m) and np.all(c.centre_m <= c.bbox_max_m)
+        np.testing.assert_allclose(c.bbox_max_m - c.bbox_min_m, 7 * 0.05)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("connectivity", [6, 18, 26])
+def test_components_match_scipy_twin_on_random_volumes(seed, connectivity):
+    rng = np.random.default_rng(seed)
+    moving = rng.random((17, 13, 11)) < 0.3
+    params = LabellingParams(connectivity=connectivity, min_cells=4)
+    offset = (2, 3, 1)
+    volume, comps = find_components(moving, GridBox((0, 0, 0), (2, 2, 2), 0.05), offset, params)
+    reference = naive.connected_components(moving, connectivity, min_cells=4)
+    # same partition of the cells (numbering may differ)
+    assert ((volume > 0) == (reference > 0)).all()
+    pairs = set(zip(volume[volume > 0].tolist(), reference[reference > 0].tolist()))
+    assert len(pairs) == len(comps) == len(set(reference[reference > 0].tolist()))
+    for comp in comps:
+        cells = np.argwhere(volume == comp.index)
+        np.testing.assert_allclose(comp.centre_m, (cells.mean(0) + offset + 0.5) * 0.05)
+        assert comp.n_cells == len(cells) >= 4
+
+
+def test_small_components_are_dropped():
+    moving = blob_volume([(10, 10, 10)])
+    moving[35, 35, 15] = True
+    _, comps = find_components(moving, BOX, params=LabellingParams(min_cells=5))
+    assert len(comps) == 1
+
+
+def _components(moving, offset=(0, 0, 0)):
+    return find_components(moving, BOX, offset)[1]
+
+
+def test_ids_survive_a_frame_where_a_blob_moves_20_cm():
+    tracker = LabelTracker(LabellingParams(match_distance_m=0.5))
+    first = tracker.update(_components(blob_volume([(10, 10, 10), (30, 30, 10)])))
+    second = tracker.update(_components(blob_volume([(14, 10, 10), (30, 30, 10)])))  # 4 cells = 20 cm
+    by_x = lambda ids, comps: {round(float(c.centre_m[0]), 1): ids[c.index] for c in comps}
+    a = by_x(first, _components(blob_volume([(10, 10, 10), (30, 30, 10)])))
+    b = by_x(second, _components(blob_volume([(14, 10, 10), (30, 30, 10)])))
+    assert a[0.5] == b[0.7] and a[1.5] == b[1.5] and a[0.5] != a[1.5]
+
+
+def test_a_new_blob_gets_a_new_id_and_a_vanished_blob_loses_its_id_after_the_limit():
+    params = LabellingParams(max_missed_frames=3)
+    tracker = LabelTracker(params)
+    ids = tracker.update(_components(blob_volume([(10, 10, 10)])))
+    (first_id,) = ids.values()
+    for _ in range(3):  # missing for 3 frames: still kept
+        tracker.update([])
+    assert first_id in tracker.active_ids
+    ids = tracker.update(_components(blob_volume([(10, 10, 10)])))
+    assert list(ids.values()) == [first_id]  # came back within the limit: same ID
+    for _ in range(4):  # missing for 4 > 3 frames: dropped
+        tracker.update([])
+    assert first_id not in tracker.active_ids
+    ids = tracker.update(_components(blob_volume([(10, 10, 10)])))
+    assert list(ids.values())[0] > first_id
+
+
+def test_a_blob_jumping_farther_than_the_threshold_is_a_new_label():
+    tracker = LabelTracker(LabellingParams(match_distance_m=0.3))
+    (a,) = tracker.update(_components(blob_volume([(10, 10, 10)]))).values()
+    (b,) = tracker.update(_components(blob_volume([(20, 10, 10)]))).values()  # 50 cm
+    assert a != b
+
+
+def test_bad_labelling_params():
+    with pytest.raises(ValueError, match="connectivity"):
+        LabellingParams(connectivity=8)
+    with pytest.raises(ValueError, match="min_cells"):
+        LabellingParams(min_cells=0)
+
+
+SMALL = Intrinsics(fx=60.0, fy=60.0, cx=39.5, cy=29.5, width=80, height=60, distortion=(0.02, -0.01, 0.001, 0.0, 0.0))
+
+
+def test_label_image_matches_the_per_pixel_brute_force():
+    camera = Camera.look_at("cam", SMALL, eye=(1.0, -1.5, 0.9), target=(1.0, 1.0, 0.4))
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(0.5, 4.0, SMALL.shape).astype(np.float32)
+    depth[rng.random(SMALL.shape) < 0.1] = 0.0
+    offset = (5, 3, 2)
+    volume = rng.integers(0, 4, size=(30, 34, 16)).astype(np.int32)
+    fast = label_image(camera, depth, BOX, volume, offset)
+    slow = naive.label_image(camera, depth, BOX, volume, offset)
+    assert (fast != slow).mean() < 2e-3  # float32 ray map vs float64 undistortion on cell borders
+    assert (fast > 0).sum() > 100
+
+
+def test_labeller_on_a_scene_tracks_a_walking_blob_with_one_id_and_its_mask_is_on_the_blob():
+    camera = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
+    room = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
+    blob = Blob((-1.5, 0.5), (1.5, 0.5), start_frame=0, end_frame=60)
+    scene = Scene((camera,), room, (blob,), n_frames=60)
+    grid = OccupancyGrid(GridBox((-3, -3, 0), (3, 3, 3), 0.05), [camera])
+    labeller = Labeller()
+    seen = []
+    for frame in range(60):
+        depth = scene.render(frame)
+        grid.update(depth)
+        out = labeller.step(grid, depth)
+        if frame >= 10:
+            assert len(out.labels) == 1, frame
+            label = out.labels[0]
+            seen.append(label.id)
+            truth = blob.centre_at(frame)
+            assert np.linalg.norm(label.centre_m[:2] - truth[:2]) < 0.25
+            mask = out.mask(label.id, "cam")
+            points = camera.backproject(np.argwhere(mask)[:, ::-1].astype(float), depth["cam"][mask])
+            radial = np.linalg.norm(points[:, :2] - truth[:2], axis=1)
+            assert mask.sum() > 200 and np.quantile(radial, 0.99) < blob.radius_m + 0.1
+    assert len(set(seen)) == 1
