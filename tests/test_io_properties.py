@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import tomli_w
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -83,6 +83,7 @@ _SIDE = st.one_of(st.integers(0, 20), st.integers(0, 2**31 - 1), st.integers(0, 
        colour_type=st.sampled_from([0, 0, 0, 2, 4, 7]),
        interlace=st.sampled_from([0, 0, 1, 2]),
        payload=st.one_of(st.binary(max_size=200), st.binary(max_size=200).map(zlib.compress)))
+@example(width=100_000, height=100_000, bit_depth=16, colour_type=0, interlace=0, payload=b"")  # was cv2.error
 def test_png_with_valid_checksums_and_random_header_and_data(width, height, bit_depth, colour_type, interlace, payload):
     """Structurally valid PNGs (right CRCs, IEND) with any header: caught by the checks or by the decoder."""
     ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, colour_type, 0, 0, interlace)
@@ -199,6 +200,8 @@ _RANDOM_DOCS = st.dictionaries(st.sampled_from(_TOP_KEYS) | _TEXT, _VALUE, max_s
 
 @PROPERTY
 @given(doc=st.one_of(_near_valid_docs(), _RANDOM_DOCS))
+@example(doc=_valid_doc() | {"fps": 10**400})  # was OverflowError
+@example(doc=_valid_doc() | {"grid": {"min_m": [0, 0, 0], "max_m": [1, 1, 1], "resolution_m": -(10**309)}})
 def test_random_toml_documents_give_info_or_sequence_format_error(doc):
     text = tomli_w.dumps(doc)
     with tempfile.TemporaryDirectory() as tmp:
@@ -241,7 +244,19 @@ _SHAPES = st.one_of(st.just(SHAPE), st.just((3, 4)), hnp.array_shapes(min_dims=0
 
 
 @st.composite
-def _images(draw):
+def _valid_depth(draw, camera_shape):
+    dtype = np.dtype(draw(st.sampled_from([np.float16, np.float32, np.float64])))
+    return draw(hnp.arrays(dtype, camera_shape, elements=st.floats(0.0, 65.5, width=dtype.itemsize * 8)))
+
+
+@st.composite
+def _images(draw, camera_shape):
+    if draw(st.integers(0, 2)) > 0:  # the camera's shape, float, values mostly fine: written or rejected for one pixel
+        image = draw(_valid_depth(camera_shape))
+        if draw(st.integers(0, 3)) == 0:
+            where = draw(st.tuples(st.integers(0, camera_shape[0] - 1), st.integers(0, camera_shape[1] - 1)))
+            image[where] = draw(st.sampled_from([math.nan, -math.inf, -0.001, 65.54]))
+        return image
     dtype = np.dtype(draw(_DTYPES))
     shape = draw(_SHAPES)
     if dtype.kind == "f":  # depths that are fine, negative, non-finite or too far
@@ -251,7 +266,7 @@ def _images(draw):
 
 
 @PROPERTY
-@given(image_a=_images(), image_b=_images(), as_bare_array=st.booleans())
+@given(image_a=_images(SHAPE), image_b=_images((3, 4)), as_bare_array=st.integers(0, 4).map(lambda k: k == 0))
 def test_writer_raises_only_value_error_for_random_images_and_leaves_nothing(image_a, image_b, as_bare_array):
     cameras = (Camera("a", Intrinsics(10.0, 10.0, 3.0, 2.0, SHAPE[1], SHAPE[0])),
                Camera("b", Intrinsics(10.0, 10.0, 1.5, 1.0, 4, 3)))
@@ -275,6 +290,23 @@ def test_writer_raises_only_value_error_for_random_images_and_leaves_nothing(ima
     np.testing.assert_array_equal(image_a, before_a)  # input not mutated
     np.testing.assert_array_equal(image_b, before_b)
     assert index in (None, 0)
+
+
+@PROPERTY
+@given(frames=st.lists(st.tuples(_valid_depth(SHAPE), _valid_depth((3, 4))), min_size=1, max_size=3))
+def test_writer_round_trips_random_valid_depth_within_half_a_unit(frames):
+    cameras = (Camera("a", Intrinsics(10.0, 10.0, 3.0, 2.0, SHAPE[1], SHAPE[0])),
+               Camera("b", Intrinsics(10.0, 10.0, 1.5, 1.0, 4, 3), depth_scale=0.0005))
+    with tempfile.TemporaryDirectory() as tmp:
+        with SequenceWriter(Path(tmp) / "seq", 30.0, cameras) as writer:
+            for image_a, image_b in frames:
+                writer.write_frame({"a": image_a, "b": np.minimum(image_b, 32.0)})
+        read = list(SequenceReader(Path(tmp) / "seq", strict=True))
+    assert [f.index for f in read] == list(range(len(frames)))
+    for frame, (image_a, image_b) in zip(read, frames):
+        np.testing.assert_allclose(frame.depth_m["a"], image_a.astype(np.float64), rtol=0, atol=0.5e-3 + 1e-5)
+        np.testing.assert_allclose(frame.depth_m["b"], np.minimum(image_b, 32.0).astype(np.float64), rtol=0,
+                                   atol=0.25e-3 + 1e-5)
 
 
 # ----------------------------------------------------------------------------------- CSV files

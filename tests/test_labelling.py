@@ -157,3 +157,22 @@ def test_labeller_on_a_scene_tracks_a_walking_blob_with_one_id_and_its_mask_is_o
             radial = np.linalg.norm(points[:, :2] - truth[:2], axis=1)
             assert mask.sum() > 200 and np.quantile(radial, 0.99) < blob.radius_m + 0.1
     assert len(set(seen)) == 1
+
+
+def test_issue2_hazard_a_person_standing_still_fades_into_the_background():
+    """Known hazard (issue 2, docs/decisions.md): psi turns a still person static in ~2.5 s.
+    Pinned here so that the stage 3 feedback (issue 4) is seen to change it."""
+    camera = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
+    room = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
+    blob = Blob((-1.5, -0.5), (0.0, 0.0), start_frame=0, end_frame=30)  # walks for 1 s, then stands still
+    scene = Scene((camera,), room, (blob,), n_frames=160)
+    grid = OccupancyGrid(GridBox((-3, -3, 0), (3, 3, 3), 0.05), [camera])
+    labeller = Labeller()
+    last_seen = None
+    for frame in range(160):
+        depth = scene.render(frame)
+        grid.update(depth)
+        if labeller.step(grid, depth).labels:
+            last_seen = frame
+    still_frames = last_seen - 30
+    assert 60 <= still_frames <= 100, still_frames  # 2-3.3 s at 30 fps

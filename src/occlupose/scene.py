@@ -183,7 +183,7 @@ def demo_scene(n_frames: int = 150, fps: float = 30.0) -> Scene:
     ]
     furniture = [
         Box((0.8, 1.5, 0.0), (2.0, 2.3, 0.75), "table"),
-        Box((-1.6, 1.0, 0.0), (-1.1, 1.5, 0.5), "box", move_frame=n_frames // 3, move_by_m=(0.0, -1.2, 0.0)),
+        Box((-1.6, 1.0, 0.0), (-1.1, 1.5, 0.5), "box", move_frame=n_frames // 3, move_by_m=(3.4, -0.3, 0.0)),
     ]
     person = Blob((-2.0, -0.5), (2.0, 0.5), start_frame=n_frames // 2, end_frame=n_frames - 1,
                   appear_frame=n_frames // 2)

@@ -20,6 +20,7 @@ import os
 import tempfile
 import tomllib
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,8 @@ __all__ = ["SequenceInfo", "Frame", "GroundTruth", "SequenceReader", "SequenceWr
 log = logging.getLogger(__name__)
 FORMAT_NAME = "occlupose-sequence"
 FORMAT_VERSION = 1
+#: Upper bound on ``frame_count``: about 38 days at 30 fps; keeps a corrupt header from allocating wildly.
+MAX_FRAMES = 100_000_000
 _GT_HEADER = ["frame", "person", "joint", "x", "y", "z", "visible"]
 
 
@@ -164,8 +167,8 @@ def read_sequence_info(folder) -> SequenceInfo:
     if not (math.isfinite(fps) and 0 < fps <= 10000):
         raise SequenceFormatError(f"{path}: field 'fps' must be in (0, 10000], got {fps}")
     frame_count = _field(doc, "frame_count", int, path, "the top level")
-    if frame_count < 0:
-        raise SequenceFormatError(f"{path}: field 'frame_count' must be >= 0, got {frame_count}")
+    if not 0 <= frame_count <= MAX_FRAMES:
+        raise SequenceFormatError(f"{path}: field 'frame_count' must be in 0..{MAX_FRAMES:,}, got {frame_count}")
     cameras_doc = _field(doc, "cameras", list, path, "the top level")
     if not cameras_doc:
         raise SequenceFormatError(f"{path}: field 'cameras' must list at least one camera")
@@ -375,7 +378,7 @@ class SequenceWriter:
         """Append a frame (camera name -> ``(H, W)`` float metres, 0 = no reading); returns its index."""
         if isinstance(depth_m, np.ndarray) and len(self.cameras) == 1:
             depth_m = {self.cameras[0].name: depth_m}
-        if not isinstance(depth_m, dict):
+        if not isinstance(depth_m, Mapping):
             raise ValueError(f"Expected a dict of camera name -> depth image, got {type(depth_m).__name__}")
         stamp = self._count / self.fps if timestamp_s is None else float(timestamp_s)
         if not math.isfinite(stamp):
@@ -405,12 +408,16 @@ class SequenceWriter:
             for p, person in enumerate(groundtruth.person_ids):
                 for j in range(joints):
                     x, y, z = groundtruth.positions_m[f, p, j]
-                    if np.isnan(x):
-                        continue
+                    if not np.all(np.isfinite((x, y, z))):
+                        continue  # absent (or partly absent) joints are not written
                     lines.append(f"{f},{person},{JOINT_NAMES[j]},{x:.6f},{y:.6f},{z:.6f},{int(groundtruth.visible[f, p, j])}")
         _atomic_write_text(path, "\n".join(lines) + "\n")
 
     def close(self) -> None:
+        """Write ``sequence.toml`` (and ``timestamps.csv`` when the times are not ``index / fps``)."""
+        truth = self.folder / "groundtruth" / "joints.csv"
+        if truth.exists():
+            read_groundtruth(truth, self._count)  # ground truth must fit the frames written
         doc = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "fps": float(self.fps), "frame_count": self._count,
                "cameras": [_camera_table(c) for c in self.cameras]}
         if self.grid is not None:

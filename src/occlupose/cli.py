@@ -1,0 +1,98 @@
+"""The ``occlupose`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _cmd_demo(args) -> int:
+    from .demo import print_summary, run_demo
+
+    summary = run_demo(args.out, n_frames=args.frames, progress=not args.quiet)
+    print_summary(summary, args.out)
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .io import open_sequence
+
+    reader = open_sequence(args.sequence)
+    info = reader.info
+    print(f"{args.sequence}: {info.frame_count} frames at {info.fps:g} fps ({type(reader).__name__})")
+    for camera in info.cameras:
+        k = camera.intrinsics
+        eye = camera.T_world_camera[:3, 3]
+        print(f"  camera {camera.name}: {k.width}x{k.height}, fx {k.fx:g} fy {k.fy:g} cx {k.cx:g} cy {k.cy:g}, "
+              f"depth scale {camera.depth_scale:g} m, at {eye.round(3).tolist()} m")
+    if info.grid is not None:
+        print(f"  grid: {info.grid.min_m} .. {info.grid.max_m} m at {info.grid.resolution_m} m ({info.grid.n_cells:,} cells)")
+    truth = reader.groundtruth()
+    print(f"  ground truth: {'none' if truth is None else f'{len(truth.person_ids)} person(s)'}")
+    return 0
+
+
+def _cmd_label(args) -> int:
+    from tqdm import tqdm
+
+    from .demo import write_labels_csv
+    from .grid import GridBox
+    from .io import open_sequence
+    from .pipeline import Segmenter, grid_box_from_depth
+
+    reader = open_sequence(args.sequence, strict=args.strict)
+    box = reader.info.grid
+    if box is None or args.resolution is not None:
+        first = reader.frame(0)
+        box = grid_box_from_depth(reader.cameras, first.depth_m, args.resolution or 0.05) if box is None else \
+            GridBox(box.min_m, box.max_m, args.resolution)
+    segmenter = Segmenter(reader.cameras, box)
+    segmented = list(tqdm(segmenter.run(reader), total=len(reader), desc="stages 1-2", disable=args.quiet))
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        print(f"occlupose: {out} exists; pass --force to replace it", file=sys.stderr)
+        return 2
+    write_labels_csv(out, segmented)
+    ids = sorted({label.id for seg in segmented for label in seg.labels.labels})
+    print(f"{len(segmented)} frames ({len(reader.skipped)} skipped), {len(ids)} labels: {ids}; written to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="occlupose", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run stages 1-2 on the built-in scene and write the results")
+    demo.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
+    demo.add_argument("--frames", type=int, default=150, help="number of frames (default: 150, 5 s at 30 fps)")
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.set_defaults(func=_cmd_demo)
+    info = sub.add_parser("info", help="describe a recording (native sequence folder or the paper's dataset layout)")
+    info.add_argument("sequence")
+    info.set_defaults(func=_cmd_info)
+    label = sub.add_parser("label", help="run stages 1-2 on a recording and write the tracked labels as CSV")
+    label.add_argument("sequence")
+    label.add_argument("--out", default="labels.csv")
+    label.add_argument("--resolution", type=float, default=None, help="grid cell size in metres (default: the sequence's, else 0.05)")
+    label.add_argument("--strict", action="store_true", help="stop at the first bad frame instead of skipping it")
+    label.add_argument("--force", action="store_true", help="replace --out if it exists")
+    label.add_argument("--quiet", action="store_true")
+    label.set_defaults(func=_cmd_label)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from .errors import OcclusionPoseError
+
+    try:
+        return args.func(args)
+    except (OcclusionPoseError, FileExistsError) as exc:
+        print(f"occlupose: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
