@@ -65,3 +65,16 @@ def test_defaults_are_the_papers():
     hmm = HMMParams()
     assert (hmm.alpha, hmm.beta, hmm.gamma) == (0.01, 0.1, 0.4) and np.isclose(hmm.psi, np.exp(-38))
     assert ObservationParams().f_unknown == 0.5
+
+
+def test_the_readme_sequence_toml_example_is_valid(tmp_path):
+    from pathlib import Path
+
+    from occlupose.io import read_sequence_info
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    example = readme.split("```toml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "sequence.toml").write_text(example)
+    info = read_sequence_info(tmp_path)
+    assert info.frame_count == 150 and info.grid.n_cells == 864_000
+    assert info.cameras[0].T_world_camera[2, 3] == 2.2
