@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -48,8 +47,7 @@ import numpy as np
 from ..camera import Camera, Intrinsics, as_transform
 from ..errors import SequenceFormatError
 from ..joints import JOINT_INDEX, N_JOINTS
-from .depth_png import metres_from_depth_units, read_depth_png
-from .sequence import Frame, GroundTruth, SequenceInfo, SkippedFrameWarning
+from .sequence import DepthRecording, GroundTruth, SequenceInfo
 
 __all__ = ["InriaSequenceReader", "SyncTable", "read_sync_file", "read_inria_groundtruth",
            "world_from_qualisys_mm", "rigid_from_affine", "QUALISYS_TO_KINECT_MM", "KINECT_INTRINSICS",
@@ -252,7 +250,7 @@ def _check_fps(fps, stamps: np.ndarray) -> float:
     return float(fps)
 
 
-class InriaSequenceReader:
+class InriaSequenceReader(DepthRecording):
     """Lazy reader of an Inria dataset folder, with the interface of :class:`SequenceReader`.
 
     Parameters
@@ -286,37 +284,10 @@ class InriaSequenceReader:
         self.strict = strict
         self.skipped: list[tuple[int, str]] = []
 
-    @property
-    def cameras(self) -> tuple[Camera, ...]:
-        return self.info.cameras
-
-    def __len__(self) -> int:
-        return self.info.frame_count
-
     def depth_path(self, camera: str, index: int) -> Path:
         if camera != CAMERA_NAME:
             raise ValueError(f"Expected camera {CAMERA_NAME!r}, got {camera!r}")
         return self.folder / self.sync.depth_files[index]
-
-    def frame(self, index: int) -> Frame:
-        """Read frame ``index``; raises :class:`SequenceFormatError` when its depth image is bad."""
-        if not 0 <= index < self.info.frame_count:
-            raise IndexError(f"Expected a frame index in 0..{self.info.frame_count - 1}, got {index}")
-        camera = self.info.cameras[0]
-        units = read_depth_png(self.depth_path(camera.name, index), camera.shape)
-        depth = {camera.name: metres_from_depth_units(units, camera.depth_scale)}
-        return Frame(index, float(self.timestamps_s[index]), depth)
-
-    def __iter__(self):
-        for index in range(self.info.frame_count):
-            try:
-                yield self.frame(index)
-            except SequenceFormatError as exc:
-                if self.strict:
-                    raise
-                self.skipped.append((index, str(exc)))
-                log.warning("skipping frame %d: %s", index, exc)
-                warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=2)
 
     def groundtruth(self) -> GroundTruth | None:
         """The mocap joints of ``groundTruth.txt`` in world metres, or None when the file is absent."""

@@ -14,6 +14,7 @@ and counted (``SequenceReader.skipped``); with ``strict=True`` it raises instead
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
 import os
@@ -25,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 from ..camera import Camera, Intrinsics
 from ..errors import SequenceFormatError
@@ -33,7 +33,7 @@ from ..grid import GridBox
 from ..joints import JOINT_INDEX, JOINT_NAMES, N_JOINTS
 from .depth_png import depth_units_from_metres, metres_from_depth_units, read_depth_png, write_depth_png
 
-__all__ = ["SequenceInfo", "Frame", "GroundTruth", "SequenceReader", "SequenceWriter", "open_sequence",
+__all__ = ["SequenceInfo", "Frame", "GroundTruth", "DepthRecording", "SequenceReader", "SequenceWriter", "open_sequence",
            "SkippedFrameWarning", "FORMAT_NAME", "FORMAT_VERSION"]
 
 log = logging.getLogger(__name__)
@@ -259,24 +259,18 @@ def read_groundtruth(path, frame_count: int) -> GroundTruth:
 
 
 # ----------------------------------------------------------------------------------- reading
-class SequenceReader:
-    """Lazy reader of a native sequence folder. Iterating yields :class:`Frame` objects.
+class DepthRecording:
+    """What every recording reader shares: lazy frames, skipping and counting bad ones.
 
-    ``skipped`` lists ``(frame index, reason)`` for every frame skipped so far.
+    Subclasses set ``folder``, ``info``, ``strict``, ``skipped`` and ``timestamps_s`` and say where a
+    frame's depth image is (:meth:`depth_path`) and where the ground truth is (:meth:`groundtruth`).
     """
 
-    def __init__(self, folder, strict: bool = False):
-        self.folder = Path(folder)
-        if not self.folder.is_dir():
-            raise SequenceFormatError(f"{self.folder}: expected a sequence folder, it does not exist or is not a folder")
-        self.info = read_sequence_info(self.folder)
-        self.strict = strict
-        self.skipped: list[tuple[int, str]] = []
-        stamps_path = self.folder / "timestamps.csv"
-        if stamps_path.exists():
-            self.timestamps_s = _read_timestamps(stamps_path, self.info.frame_count)
-        else:
-            self.timestamps_s = np.arange(self.info.frame_count) / self.info.fps
+    folder: Path
+    info: SequenceInfo
+    strict: bool
+    skipped: list
+    timestamps_s: np.ndarray
 
     @property
     def cameras(self) -> tuple[Camera, ...]:
@@ -286,7 +280,10 @@ class SequenceReader:
         return self.info.frame_count
 
     def depth_path(self, camera: str, index: int) -> Path:
-        return self.folder / "depth" / camera / f"{index:06d}.png"
+        raise NotImplementedError
+
+    def groundtruth(self) -> GroundTruth | None:
+        raise NotImplementedError
 
     def frame(self, index: int) -> Frame:
         """Read frame ``index``; raises :class:`SequenceFormatError` when a depth image is bad."""
@@ -308,6 +305,29 @@ class SequenceReader:
                 self.skipped.append((index, str(exc)))
                 log.warning("skipping frame %d: %s", index, exc)
                 warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=2)
+
+
+class SequenceReader(DepthRecording):
+    """Lazy reader of a native sequence folder. Iterating yields :class:`Frame` objects.
+
+    ``skipped`` lists ``(frame index, reason)`` for every frame skipped so far.
+    """
+
+    def __init__(self, folder, strict: bool = False):
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise SequenceFormatError(f"{self.folder}: expected a sequence folder, it does not exist or is not a folder")
+        self.info = read_sequence_info(self.folder)
+        self.strict = strict
+        self.skipped: list[tuple[int, str]] = []
+        stamps_path = self.folder / "timestamps.csv"
+        if stamps_path.exists():
+            self.timestamps_s = _read_timestamps(stamps_path, self.info.frame_count)
+        else:
+            self.timestamps_s = np.arange(self.info.frame_count) / self.info.fps
+
+    def depth_path(self, camera: str, index: int) -> Path:
+        return self.folder / "depth" / camera / f"{index:06d}.png"
 
     def groundtruth(self) -> GroundTruth | None:
         path = self.folder / "groundtruth" / "joints.csv"
@@ -334,6 +354,33 @@ def _atomic_write_text(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # JSON's string escapes are all valid TOML
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)  # int, or float written so that it reads back exactly
+
+
+def _dump_toml(doc: dict) -> str:
+    """``sequence.toml`` as a person would write it: scalars first, then ``[grid]``, then ``[[cameras]]``
+    (matrices inline, one row per line)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, (dict, list))]
+    if "grid" in doc:
+        lines += ["", "[grid]"] + [f"{k} = {_toml_value(v)}" for k, v in doc["grid"].items()]
+    for camera in doc.get("cameras", []):
+        lines += ["", "[[cameras]]"]
+        for key, value in camera.items():
+            if key == "T_world_camera":
+                rows = ",\n    ".join(_toml_value(row) for row in value)
+                lines.append(f"{key} = [\n    {rows},\n]")
+            else:
+                lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
 
 
 def _camera_table(camera: Camera) -> dict:
@@ -426,7 +473,7 @@ class SequenceWriter:
         if not regular:
             rows = ["frame,timestamp_s"] + [f"{i},{t:.9f}" for i, t in enumerate(self._stamps)]
             _atomic_write_text(self.folder / "timestamps.csv", "\n".join(rows) + "\n")
-        _atomic_write_text(self.folder / "sequence.toml", tomli_w.dumps(doc))
+        _atomic_write_text(self.folder / "sequence.toml", _dump_toml(doc))
 
     def __enter__(self):
         return self
