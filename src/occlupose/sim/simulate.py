@@ -1,0 +1,254 @@
+"""Render a :class:`~occlupose.sim.scenario.Scenario` into a native sequence with exact ground truth.
+
+Per frame: furniture poses, each person's 17 points (their motion segments, placed and blended),
+the rich body (:mod:`.body`), an exact ray cast per camera (:mod:`.render`), the sensor model
+(:mod:`.sensor`), the person masks and the per-joint visibility, all written in the native format:
+``depth/``, ``masks/<camera>/<frame>.png`` (uint16 person ID, 0 = nobody), ``groundtruth/joints.csv``
+(visible = seen by at least one camera) and ``groundtruth/joint_visibility.csv`` (per camera).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ..camera import Camera, Intrinsics, look_at_transform
+from ..grid import GridBox
+from ..io.depth_png import write_depth_png
+from ..io.sequence import GroundTruth, SequenceWriter, _atomic_write_text
+from ..joints import JOINT_NAMES, N_JOINTS
+from .body import body_primitives, joint_radii
+from .render import Primitives, render
+from .scenario import Scenario, ScenarioError, Segment
+from .skeleton import SIM_JOINTS, BodyDimensions, Motion
+
+__all__ = ["Simulation", "simulate", "build_cameras", "person_track", "BLEND_S"]
+
+#: Cross-fade between consecutive segments of a person (seconds).
+BLEND_S = 0.4
+#: Tolerance of the joint visibility test (metres along the view direction).
+VISIBILITY_TOLERANCE_M = 0.04
+FURNITURE_ID_BASE, PERSON_ID_BASE = 1, 1000
+
+
+def _sensor_models():
+    from .sensor import KINECT_V1, KINECT_V2
+
+    return {"kinect_v1": KINECT_V1, "kinect_v2": KINECT_V2}
+
+
+def build_cameras(scenario: Scenario):
+    """Cameras and their sensor models; raises :class:`ScenarioError` for a camera looking at nothing."""
+    models = _sensor_models()
+    cameras, sensors = [], []
+    for spec in scenario.cameras:
+        model = models[spec.sensor]
+        k = model.intrinsics if spec.intrinsics is None else Intrinsics(**{key: spec.intrinsics[key] for key in ("fx", "fy", "cx", "cy", "width", "height")})
+        if spec.T_world_camera is not None:
+            try:
+                camera = Camera(spec.name, k, np.asarray(spec.T_world_camera, dtype=float))
+            except ValueError as exc:
+                raise ScenarioError(f"camera {spec.name!r}: {exc}") from None
+        else:
+            camera = Camera(spec.name, k, look_at_transform(spec.position_m, spec.look_at_m))
+        _check_looks_at_something(scenario, camera)
+        cameras.append(camera)
+        sensors.append(model)
+    return cameras, sensors
+
+
+def _check_looks_at_something(scenario: Scenario, camera: Camera) -> None:
+    targets = [np.array([*f.position_m, f.size[2] / 2]) for f in scenario.furniture]
+    for person in scenario.people:
+        for seg in person.segments:
+            if seg.seat is None:
+                targets.append(np.array([*seg.position_m, 1.0]))
+            else:
+                targets.append(np.array([*scenario.furniture_named(seg.seat).position_m, 0.8]))
+    if not targets:
+        return
+    uv, z = camera.project(np.array(targets))
+    h, w = camera.shape
+    seen = (z > 0.3) & (uv[:, 0] >= -0.25 * w) & (uv[:, 0] < 1.25 * w) & (uv[:, 1] >= -0.25 * h) & (uv[:, 1] < 1.25 * h)
+    if not seen.any():
+        raise ScenarioError(f"camera {camera.name!r} looks at nothing: no furniture and no person start position is in or near its field of view")
+
+
+# ----------------------------------------------------------------------------------- people
+def _segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng) -> Motion:
+    if seg.motion != "file":
+        from .procedural import make_procedural
+
+        return make_procedural(seg.motion, body, seg.params, scenario.fps, rng)
+    from .motion_library import load_motion_file
+
+    path = Path(seg.file)
+    if not path.is_absolute():
+        path = Path(scenario.base_dir) / path
+    if not path.exists() and seg.fallback is not None:
+        warnings.warn(f"motion file {path} not found; using the segment's procedural fallback {seg.fallback.get('motion')!r}")
+        from .procedural import make_procedural
+
+        return make_procedural(seg.fallback["motion"], body, seg.fallback.get("params", {}), scenario.fps, rng)
+    try:
+        return load_motion_file(path, body, scenario.fps, clip_s=seg.clip_s, speed=seg.speed)
+    except FileNotFoundError:
+        raise ScenarioError(f"motion file {path} not found") from None
+
+
+def _placement(seg: Segment, scenario: Scenario, motion: Motion):
+    """Rotation (yaw, rad) and translation (3,) putting the motion's frame into the room."""
+    if seg.seat is None:
+        return np.radians(seg.yaw_deg), np.array([*seg.position_m, 0.0])
+    from .procedural import SEAT_ORIGIN_OFFSET_M
+
+    seat, yaw = scenario.furniture_named(seg.seat).seat_point(seg.start_s, seg.params.get("seat_offset_m", 0.0))
+    # the sitting motions put the seat point at SEAT_ORIGIN_OFFSET_M (x, y) of their own frame
+    c, s = np.cos(yaw), np.sin(yaw)
+    ox, oy = SEAT_ORIGIN_OFFSET_M
+    return yaw, np.array([seat[0] - (c * ox - s * oy), seat[1] - (s * ox + c * oy), 0.0])
+
+
+def person_track(person, scenario: Scenario, rng) -> tuple[np.ndarray, np.ndarray]:
+    """World positions ``(F, 17, 3)`` and presence ``(F,)`` bool of one person over the scenario."""
+    body = BodyDimensions(person.height_m, person.girth)
+    times = np.arange(scenario.n_frames) / scenario.fps
+    segments = sorted(person.segments, key=lambda s: s.start_s)
+    placed = []
+    for seg in segments:
+        motion = _segment_motion(seg, body, scenario, rng)
+        yaw, shift = _placement(seg, scenario, motion)
+        rot = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+        placed.append((seg, motion, rot, shift))
+    positions = np.zeros((len(times), len(SIM_JOINTS), 3))
+    for i, (seg, motion, rot, shift) in enumerate(placed):
+        local = motion.at_time((times - seg.start_s) * seg.speed)
+        world = local @ rot.T + shift
+        if i == 0:
+            positions[:] = world
+            continue
+        w = np.clip((times - seg.start_s) / BLEND_S, 0.0, 1.0)[:, None, None]
+        w = w * w * (3 - 2 * w)
+        positions = (1 - w) * positions + w * world
+    present = times >= person.enter_s
+    if person.leave_s is not None:
+        present &= times < person.leave_s
+    return positions, present
+
+
+# ----------------------------------------------------------------------------------- frames
+@dataclass(frozen=True, eq=False)
+class FrameTruth:
+    depth_m: dict  # camera -> noisy depth
+    masks: dict  # camera -> (H, W) uint16 person id
+    joints_visible: np.ndarray  # (n_cameras, P, 17) bool
+
+
+class Simulation:
+    """Everything needed to render any frame of a scenario, independently (seeded per frame)."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.cameras, self.sensors = build_cameras(scenario)
+        rng = np.random.default_rng([scenario.seed, 0])
+        self.people = scenario.people
+        self.bodies = [BodyDimensions(p.height_m, p.girth) for p in self.people]
+        tracks = [person_track(p, scenario, rng) for p in self.people]
+        self.positions = np.stack([t[0] for t in tracks], axis=1) if tracks else np.zeros((scenario.n_frames, 0, 17, 3))
+        self.present = np.stack([t[1] for t in tracks], axis=1) if tracks else np.zeros((scenario.n_frames, 0), bool)
+        self.room = np.array([0.0, 0.0, 0.0, *scenario.room_size_m])
+
+    def primitives(self, frame: int) -> Primitives:
+        t = frame / self.scenario.fps
+        boxes, box_ids = [], []
+        for i, item in enumerate(self.scenario.furniture):
+            b = item.boxes_at(t)
+            boxes.append(b)
+            box_ids += [FURNITURE_ID_BASE + i] * len(b)
+        caps, cap_ids, ells, ell_ids = [], [], [], []
+        for p, person in enumerate(self.people):
+            if not self.present[frame, p]:
+                continue
+            c, e = body_primitives(self.positions[frame, p], self.bodies[p])
+            caps.append(c)
+            ells.append(e)
+            cap_ids += [PERSON_ID_BASE * person.id] * len(c)
+            ell_ids += [PERSON_ID_BASE * person.id] * len(e)
+        cat = lambda arrays, n: np.concatenate(arrays) if arrays else np.zeros((0, n))
+        return Primitives.build(self.room, cat(boxes, 7), box_ids, cat(caps, 7), cap_ids, cat(ells, 15), ell_ids)
+
+    def render_frame(self, frame: int) -> FrameTruth:
+        prims = self.primitives(frame)
+        depth, masks = {}, {}
+        visible = np.zeros((len(self.cameras), len(self.people), len(SIM_JOINTS)), dtype=bool)
+        for c, (camera, sensor) in enumerate(zip(self.cameras, self.sensors)):
+            from .sensor import apply_sensor
+
+            clean = render(camera, prims)
+            rng = np.random.default_rng([self.scenario.seed, frame + 1, c])
+            noisy = apply_sensor(clean.depth_m, sensor, rng, normals_camera=clean.normal_camera)
+            mask = np.zeros(camera.shape, dtype=np.uint16)
+            for p, person in enumerate(self.people):
+                mask[(clean.object_id == PERSON_ID_BASE * person.id) & (noisy > 0)] = person.id
+                if self.present[frame, p]:
+                    visible[c, p] = self._joints_visible(camera, clean, self.positions[frame, p], self.bodies[p])
+            depth[camera.name], masks[camera.name] = noisy, mask
+        return FrameTruth(depth, masks, visible)
+
+    @staticmethod
+    def _joints_visible(camera, clean, points, body) -> np.ndarray:
+        """A joint is visible when the body surface around it, on the camera's side, is what the
+        camera sees at that pixel (nothing else, the person's own other limbs included, in front)."""
+        eye = camera.T_world_camera[:3, 3]
+        towards = eye - points
+        towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+        surface = points + 0.8 * joint_radii(body)[:, None] * towards
+        uv, z = camera.project(surface)
+        h, w = camera.shape
+        visible = np.zeros(len(points), dtype=bool)
+        for j in range(len(points)):
+            if not (z[j] > 0 and 0 <= uv[j, 0] < w - 0.5 and 0 <= uv[j, 1] < h - 0.5):
+                continue
+            u, v = int(uv[j, 0] + 0.5), int(uv[j, 1] + 0.5)
+            visible[j] = clean.depth_m[v, u] >= z[j] - VISIBILITY_TOLERANCE_M
+        return visible
+
+
+def _write_visibility(path: Path, sim: Simulation, visible: np.ndarray) -> None:
+    rows = ["frame,person,joint,camera,visible"]
+
+    for f in range(visible.shape[0]):
+        for p, person in enumerate(sim.people):
+            if not sim.present[f, p]:
+                continue
+            for c, camera in enumerate(sim.cameras):
+                for j, name in enumerate(JOINT_NAMES):
+                    rows.append(f"{f},{person.id},{name},{camera.name},{int(visible[f, c, p, j])}")
+    _atomic_write_text(path, "\n".join(rows) + "\n")
+
+
+def simulate(scenario: Scenario, out_dir, progress: bool = True, max_frames: int | None = None) -> Path:
+    """Render ``scenario`` into the native sequence folder ``out_dir`` (which must be new or empty)."""
+    sim = Simulation(scenario)
+    out = Path(out_dir)
+    n = scenario.n_frames if max_frames is None else min(max_frames, scenario.n_frames)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    visible = np.zeros((n, len(sim.cameras), len(sim.people), len(SIM_JOINTS)), dtype=bool)
+    with SequenceWriter(out, scenario.fps, sim.cameras, box) as writer:
+        for frame in tqdm(range(n), desc=f"simulating {scenario.name}", disable=not progress, unit="frame"):
+            truth = sim.render_frame(frame)
+            writer.write_frame(truth.depth_m)
+            for name, mask in truth.masks.items():
+                write_depth_png(out / "masks" / name / f"{frame:06d}.png", mask)
+            visible[frame] = truth.joints_visible
+        positions = sim.positions[:n, :, :N_JOINTS].copy()
+        positions[~sim.present[:n]] = np.nan
+        writer.write_groundtruth(GroundTruth(tuple(p.id for p in sim.people), positions, visible[..., :N_JOINTS].any(axis=1)))
+        _write_visibility(out / "groundtruth" / "joint_visibility.csv", sim, visible[..., :N_JOINTS])
+        _atomic_write_text(out / "scenario.json", json.dumps(asdict(scenario), indent=1, default=str) + "\n")
+    return out
