@@ -61,6 +61,27 @@ def _cmd_label(args) -> int:
     return 0
 
 
+def _cmd_simulate(args) -> int:
+    from .sim.scenario import load_scenario
+    from .sim.simulate import simulate
+
+    if args.suite is not None and args.out is None:  # `simulate --suite paper OUT_DIR`
+        args.out, args.scenario = args.scenario, None
+    if args.out is None or (args.suite is None) == (args.scenario is None):
+        print("occlupose: usage: occlupose simulate SCENARIO.toml OUT_DIR, or occlupose simulate --suite paper OUT_DIR", file=sys.stderr)
+        return 2
+    if args.suite is not None:
+        from .sim.suite import render_suite
+
+        done = render_suite(args.suite, Path(args.out), quick=args.quick, progress=not args.quiet, motion_dir=args.motion_dir)
+        print(f"rendered {len(done)} sequences of the {args.suite!r} suite into {args.out}")
+        return 0
+    scenario = load_scenario(args.scenario)
+    out = simulate(scenario, args.out, progress=not args.quiet, max_frames=int(5 * scenario.fps) if args.quick else None)
+    print(f"rendered {scenario.name!r} into {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="occlupose", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -80,6 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
     label.add_argument("--force", action="store_true", help="replace --out if it exists")
     label.add_argument("--quiet", action="store_true")
     label.set_defaults(func=_cmd_label)
+    simulate = sub.add_parser("simulate", help="render a scenario (or a built-in suite) into depth recordings with ground truth")
+    simulate.add_argument("scenario", nargs="?", help="a scenario TOML file (see the README)")
+    simulate.add_argument("out", nargs="?", help="output folder (new or empty)")
+    simulate.add_argument("--suite", help="render a built-in suite instead: 'paper'")
+    simulate.add_argument("--quick", action="store_true", help="short versions (5 s per sequence)")
+    simulate.add_argument("--motion-dir", default=None, help="folder of the suite's motion files (default: ../shared/data/motion when present)")
+    simulate.add_argument("--quiet", action="store_true")
+    simulate.set_defaults(func=_cmd_simulate)
     return parser
 
 
