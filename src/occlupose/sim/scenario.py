@@ -54,6 +54,7 @@ class Segment:
     speed: float = 1.0
     seat: str | None = None
     fallback: dict | None = None  # a procedural segment used when ``file`` is not found (suites)
+    part: str | None = None  # UTKinect takes: sit_down, seated, stand_up or sit
 
 
 @dataclass(frozen=True)
@@ -156,7 +157,7 @@ _PERSON = {"id": (int, False), "height_m": (_NUM, False), "girth": (_NUM, False)
            "leave_s": (_NUM, False), "segments": (list, True)}
 _SEGMENT = {"motion": (str, True), "start_s": (_NUM, False), "position_m": (list, False), "yaw_deg": (_NUM, False),
             "params": (dict, False), "file": (str, False), "clip_s": (list, False), "speed": (_NUM, False),
-            "seat": (str, False), "fallback": (dict, False)}
+            "seat": (str, False), "fallback": (dict, False), "part": (str, False)}
 SENSORS = ("kinect_v1", "kinect_v2")
 
 
@@ -225,7 +226,7 @@ def _parse_segment(data, where) -> Segment:
     if start < 0:
         raise ScenarioError(f"{where}: 'start_s' must be >= 0, got {start}")
     return Segment(motion, start, t.vector("position_m", 2, (0.0, 0.0)), float(t.get("yaw_deg", 0.0)), dict(t.get("params", {})),
-                   t.get("file"), clip, t.positive("speed", 1.0), t.get("seat"), t.get("fallback"))
+                   t.get("file"), clip, t.positive("speed", 1.0), t.get("seat"), t.get("fallback"), t.get("part"))
 
 
 def _parse_person(data, index, room, furniture) -> Person:

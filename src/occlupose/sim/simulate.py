@@ -25,7 +25,7 @@ from ..joints import JOINT_NAMES, N_JOINTS
 from .body import body_primitives, joint_radii
 from .render import Primitives, render
 from .scenario import Scenario, ScenarioError, Segment
-from .skeleton import SIM_JOINTS, BodyDimensions, Motion
+from .skeleton import SIM_JOINTS, BodyDimensions, Motion, pelvis_of
 
 __all__ = ["Simulation", "simulate", "build_cameras", "person_track", "BLEND_S"]
 
@@ -84,7 +84,11 @@ def _segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng)
     if seg.motion != "file":
         from .procedural import make_procedural
 
-        return make_procedural(seg.motion, body, seg.params, scenario.fps, rng)
+        params = dict(seg.params)
+        params.pop("seat_offset_m", None)
+        if seg.seat is not None and seg.motion in ("sit_down", "sit_still", "stand_up"):
+            params.setdefault("seat_height_m", scenario.furniture_named(seg.seat).seat_height)
+        return make_procedural(seg.motion, body, params, scenario.fps, rng)
     from .motion_library import load_motion_file
 
     path = Path(seg.file)
@@ -96,7 +100,7 @@ def _segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng)
 
         return make_procedural(seg.fallback["motion"], body, seg.fallback.get("params", {}), scenario.fps, rng)
     try:
-        return load_motion_file(path, body, scenario.fps, clip_s=seg.clip_s, speed=seg.speed)
+        return load_motion_file(path, body, scenario.fps, clip_s=seg.clip_s, part=seg.part)
     except FileNotFoundError:
         raise ScenarioError(f"motion file {path} not found") from None
 
@@ -105,12 +109,12 @@ def _placement(seg: Segment, scenario: Scenario, motion: Motion):
     """Rotation (yaw, rad) and translation (3,) putting the motion's frame into the room."""
     if seg.seat is None:
         return np.radians(seg.yaw_deg), np.array([*seg.position_m, 0.0])
-    from .procedural import SEAT_ORIGIN_OFFSET_M
-
     seat, yaw = scenario.furniture_named(seg.seat).seat_point(seg.start_s, seg.params.get("seat_offset_m", 0.0))
-    # the sitting motions put the seat point at SEAT_ORIGIN_OFFSET_M (x, y) of their own frame
+    # the seated pelvis of the motion (its frames with the pelvis lowest) goes onto the seat point
+    pelvis = pelvis_of(motion.positions_m)
+    seated = pelvis[:, 2] <= pelvis[:, 2].min() + 0.03
+    ox, oy = pelvis[seated, :2].mean(axis=0)
     c, s = np.cos(yaw), np.sin(yaw)
-    ox, oy = SEAT_ORIGIN_OFFSET_M
     return yaw, np.array([seat[0] - (c * ox - s * oy), seat[1] - (s * ox + c * oy), 0.0])
 
 
