@@ -12,7 +12,8 @@ Rules found per dataset (see ``../shared/data/motion``):
   the file axis nearest the mean ankles-to-head direction (Y for Bandai-Namco and CMU 131, Z for the
   iClone rig) and is turned onto +z by a proper rotation. The unit is the one of metre, centimetre,
   inch or millimetre that brings the standing height nearest 1.7 m (Bandai-Namco and iClone: cm;
-  CMU 131: m). The iClone files start with a prepended T-pose frame, which is dropped.
+  CMU 131: m). Some iClone files start with a prepended T-pose frame (007_04 of those here), which
+  is dropped when frame 0 jumps to frame 1.
 * ASF/AMC (HDM05, CMU): lengths in ``1/length`` inches of the ASF ``:units`` (``length 0.45``), angles
   in degrees unless ``angle rad``; a bone's rotation is ``C @ M @ C^-1`` in its parent's, ``C`` and
   ``M`` built from their axes applied in the listed order (``XYZ``: ``Rz @ Ry @ Rx``). Y up.
@@ -181,7 +182,7 @@ class _Family:
     marker: str
     sim_map: dict[str, Expression]
     head_tip: tuple[str, float] | None = None
-    drop_first_frame: bool = False
+    t_pose_first: bool = False
 
 
 _BVH_FAMILIES = (
@@ -192,7 +193,7 @@ _BVH_FAMILIES = (
     _Family("iclone-cmu", "CC_Base_L_Thigh", _sim_map(
         {"shoulder": "CC_Base_{s}_Upperarm", "elbow": "CC_Base_{s}_Forearm", "hand": "CC_Base_{s}_Hand",
          "hip": "CC_Base_{s}_Thigh", "knee": "CC_Base_{s}_Calf", "foot": "CC_Base_{s}_Foot", "toe": "CC_Base_{s}_ToeBase"},
-        ("L", "R"), (("CC_Base_Head_centre", 1.0),)), head_tip=("CC_Base_Head", 2.0), drop_first_frame=True),
+        ("L", "R"), (("CC_Base_Head_centre", 1.0),)), head_tip=("CC_Base_Head", 2.0), t_pose_first=True),
     _Family("cmu-cgspeed", "LeftHip", _sim_map(
         {"shoulder": "{s}Shoulder", "elbow": "{s}Elbow", "hand": "{s}Wrist", "hip": "{s}Hip", "knee": "{s}Knee",
          "foot": "{s}Ankle", "toe": "{s}Toe"}, ("Left", "Right"), (("Head", 0.5), ("Head_End", 0.5)))),
@@ -314,12 +315,15 @@ def read_bvh_joints(path: str | Path) -> JointTracks:
 
     A joint's position channels replace its OFFSET; rotation channels, in degrees, apply in the
     listed order (``Zrotation Xrotation Yrotation``: ``R = Rz @ Rx @ Ry``); a child is at
-    ``parent + R_parent @ offset``.
+    ``parent + R_parent @ offset``. The frame rate is rounded to a whole number when within 0.1 %.
     """
     path = Path(path)
     rig, frames, frame_time = _parse_bvh(path)
     positions, rotations = _bvh_forward_kinematics(rig, frames)
-    return JointTracks(path.stem, 1.0 / frame_time, rig.names, positions, rotations)
+    fps = 1.0 / frame_time
+    if abs(fps - round(fps)) < 1e-3 * fps:  # a Frame Time printed to 6 decimals (0.033333)
+        fps = float(round(fps))
+    return JointTracks(path.stem, fps, rig.names, positions, rotations)
 
 
 def read_bvh(path: str | Path) -> SourceMotion:
@@ -330,7 +334,7 @@ def read_bvh(path: str | Path) -> SourceMotion:
     if family is None:
         raise ValueError(f"{path}: expected a rig with one of the joints {[f.marker for f in _BVH_FAMILIES]}, got {rig.names[:8]}...")
     tracks = read_bvh_joints(path)
-    start = 1 if family.drop_first_frame and len(tracks.positions) > 1 else 0
+    start = int(family.t_pose_first and _starts_with_t_pose(tracks.positions))
     pos, rot, names = tracks.positions[start:], tracks.rotations[start:], list(tracks.joint_names)
     if family.head_tip is not None:
         joint, k = family.head_tip
@@ -339,6 +343,15 @@ def read_bvh(path: str | Path) -> SourceMotion:
         pos, names = np.concatenate([pos, tip[:, None]], axis=1), names + [joint + "_centre"]
     source = SourceMotion(path.stem, tracks.fps, tuple(names), pos, family.sim_map)
     return _to_metres_z_up(source, path)
+
+
+def _starts_with_t_pose(positions: np.ndarray) -> bool:
+    """Whether frame 0 ``(F, J, 3)`` is a prepended pose: its step into frame 1 is more than ten
+    times the clip's median frame-to-frame step (iClone 007_04: 54 times; the others: about 1)."""
+    if len(positions) < 3:
+        return False
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=2).max(axis=1)
+    return bool(steps[0] > 10.0 * np.median(steps[1:]))
 
 
 def _standing_height(points: np.ndarray, up: int = 2) -> float:

@@ -140,7 +140,8 @@ def retarget(points_m: np.ndarray, fps: float, body: BodyDimensions, name: str, 
         Name of the motion.
     floor_snap : bool
         Lower each frame so that the lowest sole point touches z = 0 (ankle less the body's ankle
-        height, toe less :data:`TOE_RADIUS_M`), smoothed over time and held through flights.
+        height, toe less :data:`TOE_RADIUS_M`), smoothed over time and held (interpolated) through
+        the source's flights: frames where no source foot is near its floor or planted (jumps).
         ``False`` keeps the first frame's offset for the whole motion (seated motions whose
         tracked feet are unreliable).
 
