@@ -308,7 +308,7 @@ def test_presets_expose_their_intrinsics():
     assert KINECT_V1.intrinsics == Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
     assert KINECT_V2.intrinsics == Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
     assert KINECT_V1.shadow.baseline_m == 0.075 and KINECT_V2.shadow is None and KINECT_V2.disparity is None
-    assert (KINECT_V1.near_m, KINECT_V1.far_m, KINECT_V2.near_m, KINECT_V2.far_m) == (0.5, 4.5, 0.5, 4.5)
+    assert (KINECT_V1.near_m, KINECT_V1.far_m, KINECT_V2.near_m, KINECT_V2.far_m) == (0.5, 8.0, 0.5, 4.5)
 
 
 @pytest.mark.parametrize("tilt_deg", [0.0, 25.0, -50.0])
@@ -467,7 +467,8 @@ def test_kinect_v2_edges_have_flying_pixels_and_symmetric_dropout_without_a_shad
 @pytest.mark.parametrize("preset", [KINECT_V1, KINECT_V2])
 def test_near_and_far_limits(preset):
     rng = np.random.default_rng(7)
-    for z_m, valid_fraction in ((0.45, 0.0), (4.8, 0.0), (0.55, 0.99), (4.3, 0.98)):
+    far = preset.far_m
+    for z_m, valid_fraction in ((0.45, 0.0), (far + 1.0, 0.0), (0.55, 0.99), (far - 0.2 * far / 4.5, 0.95)):
         depth, _, _ = plane(preset.intrinsics, z_m)
         measured = apply_sensor(depth, preset, rng)
         if valid_fraction == 0.0:

@@ -32,7 +32,7 @@ import inspect
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import ndimage
+from scipy import interpolate, ndimage
 
 from .skeleton import SIM_INDEX, SIM_JOINTS, BodyDimensions, Motion
 
@@ -246,11 +246,13 @@ def _motion(name, geo, fps, pelvis_m, heading, roll, trunk, head, arms, legs_fro
     return Motion(name, float(fps), _forward_kinematics(geo, pelvis_m, root, local))
 
 
-def _trunk_local(lean_deg, twist_deg=0.0, side_deg=0.0):
-    return _rot(2, np.radians(twist_deg)) @ _rot(1, np.radians(lean_deg)) @ _rot(0, np.radians(side_deg))
+def _trunk_local(lean_deg, twist_deg=0.0):
+    """Trunk rotation relative to the pelvis: twist (to the left) after a forward lean, degrees."""
+    return _rot(2, np.radians(twist_deg)) @ _rot(1, np.radians(lean_deg))
 
 
 def _head_local(yaw_deg, pitch_deg):
+    """Head rotation relative to the trunk: yaw (to the left) after a nod forward, degrees."""
     return _rot(2, np.radians(yaw_deg)) @ _rot(1, np.radians(pitch_deg))
 
 
@@ -259,12 +261,10 @@ def _foot_world(yaw, pitch) -> np.ndarray:
     return _rot(2, yaw) @ _rot(1, pitch)
 
 
-def _flat_feet(geo, n, x=0.0, yaw=0.0):
-    """Both feet planted flat, side by side at ``x``, facing ``yaw``: ankles and foot rotations."""
-    c, s_ = np.cos(yaw), np.sin(yaw)
-    ankles = {side: np.tile([x - s * geo.stance_half * s_, s * geo.stance_half * c, geo.ankle_height], (n, 1)) for side, s in _SIDES}
-    feet = {side: np.broadcast_to(_foot_world(yaw, 0.0), (n, 3, 3)) for side, _ in _SIDES}
-    return ankles, feet
+def _flat_feet(geo, n, x=0.0):
+    """Both feet planted flat, side by side at ``x``, facing +x: ankles ``(n, 3)`` and rotations."""
+    ankles = {side: np.tile([x, s * geo.stance_half, geo.ankle_height], (n, 1)) for side, s in _SIDES}
+    return ankles, {side: np.broadcast_to(np.eye(3), (n, 3, 3)) for side, _ in _SIDES}
 
 
 def _forward_knees(heading) -> np.ndarray:
@@ -281,7 +281,8 @@ def _check_rng(rng) -> np.random.Generator:
 
 def _check_range(name: str, value, low: float, high: float, unit: str = "") -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not low <= value <= high:
-        raise ValueError(f"Expected {name} between {low} and {high}{unit}, got {value!r}")
+        shown = value.item() if isinstance(value, np.generic) else value
+        raise ValueError(f"Expected {name} between {low} and {high}{unit}, got {shown!r}")
     return float(value)
 
 
@@ -303,6 +304,7 @@ class GaitParameters:
     heel_off: float = 0.55  # share of the stance at which the heel lifts
     heel_strike_deg: float = 12.0  # toes up at heel strike
     toe_off_deg: float = 55.0  # heel up at toe off
+    landing_velocity_m_s: tuple = (0.4, 0.2)  # ankle's (forward, down) velocity at contact
     swing_knee_deg: tuple = ((0.0, 40.0), (0.3, 62.0), (0.6, 35.0), (0.9, 8.0), (1.0, 5.0))  # (share of swing, deg)
     pelvis_drop_per_height: float = 0.012  # mean pelvis lowering below standing
     bob_m: float = 0.015  # pelvis height oscillation, + = highest at mid-stance
@@ -316,16 +318,16 @@ class GaitParameters:
     elbow_swing_deg: float = 12.0
     acceleration_m_s2: float = 0.7
     turn_rate_rad_s: float = 1.6  # speed on curves <= turn_rate * radius
-    max_extension: float = 0.99  # hip-to-ankle distance over leg length
+    max_extension: float = 0.996  # hip-to-ankle distance over leg length
 
 
 WALK = GaitParameters()
 JOG = GaitParameters(
-    step_length_per_height=0.55, reference_speed_m_s=2.5, duty_factor=0.38, pelvis_over_foot=0.4, heel_rocker=0.1,
-    heel_off=0.45, heel_strike_deg=6.0, toe_off_deg=60.0,
-    swing_knee_deg=((0.0, 40.0), (0.35, 100.0), (0.7, 55.0), (0.92, 25.0), (1.0, 20.0)), pelvis_drop_per_height=0.03, bob_m=-0.025,
-    sway_m=0.01, pelvis_rotation_deg=6.0, pelvis_list_deg=3.0, trunk_lean_deg=8.0, arm_swing_deg=30.0, arm_forward_deg=8.0,
-    elbow_deg=80.0, elbow_swing_deg=15.0, acceleration_m_s2=1.6, turn_rate_rad_s=2.0, max_extension=0.97)
+    step_length_per_height=0.55, reference_speed_m_s=2.5, duty_factor=0.38, pelvis_over_foot=0.33, heel_rocker=0.1,
+    heel_off=0.45, heel_strike_deg=6.0, toe_off_deg=60.0, landing_velocity_m_s=(1.0, 0.8),
+    swing_knee_deg=((0.0, 40.0), (0.35, 100.0), (0.7, 55.0), (0.92, 25.0), (1.0, 20.0)), pelvis_drop_per_height=0.03,
+    bob_m=-0.025, sway_m=0.01, pelvis_rotation_deg=6.0, trunk_lean_deg=8.0, arm_swing_deg=30.0, arm_forward_deg=8.0,
+    elbow_deg=80.0, elbow_swing_deg=15.0, acceleration_m_s2=1.6, turn_rate_rad_s=2.0, max_extension=0.98)
 TURN = replace(WALK, duty_factor=0.65, pelvis_drop_per_height=0.006, bob_m=0.003, sway_m=0.012,
                pelvis_rotation_deg=0.0, pelvis_list_deg=1.5, trunk_lean_deg=2.0, arm_swing_deg=4.0, elbow_swing_deg=4.0)
 
@@ -409,13 +411,15 @@ def _swing_pose(geo, gait, a: _Foothold, b: _Foothold, t, hip, rocker_s, heel_of
     x0, v0 = state(a, a.t_lift, -eps)
     x1, v1 = state(b, b.t_land, eps)
     x1[3] = x0[3] + (x1[3] - x0[3] + np.pi) % (2 * np.pi) - np.pi
+    forward, down = gait.landing_velocity_m_s
+    v1[:3] += a.stride_ratio * np.array([forward * np.cos(x1[3]), forward * np.sin(x1[3]), -down])  # impact
     u = (np.asarray(t, dtype=float) - a.t_lift) / duration
     x = _hermite(x0, v0 * duration, x1, v1 * duration, u)
     level, first = -0.5 * b.pitch_land, u < 0.5
     x[first, 4] = _hermite(x0[4], v0[4] * duration * 0.5, level, 0.0, u[first] / 0.5)[:, 0]
     x[~first, 4] = _hermite(level, 0.0, x1[4], v1[4] * duration * 0.5, (u[~first] - 0.5) / 0.5)[:, 0]
     knots = np.array(gait.swing_knee_deg)
-    knee = np.radians(np.interp(u, knots[:, 0], knots[:, 1]) * (0.55 + 0.45 * a.stride_ratio))
+    knee = np.radians(interpolate.PchipInterpolator(knots[:, 0], knots[:, 1])(u) * (0.55 + 0.45 * a.stride_ratio))
     reach = np.sqrt(geo.thigh**2 + geo.shank**2 + 2.0 * geo.thigh * geo.shank * np.cos(knee))
     horizontal2 = np.sum((x[:, :2] - hip[:, :2]) ** 2, axis=1)
     wanted_z = hip[:, 2] - np.sqrt(np.maximum(reach**2 - horizontal2, 0.0))
@@ -425,7 +429,7 @@ def _swing_pose(geo, gait, a: _Foothold, b: _Foothold, t, hip, rocker_s, heel_of
     clearance = 4.0 * u * (1.0 - u)
     toe_z = x[:, 2] + _apply(rotation, geo.toe_offset)[:, 2]
     heel_z = x[:, 2] + _apply(rotation, geo.heel_offset)[:, 2]
-    x[:, 2] += np.maximum.reduce([np.zeros_like(u), TOE_HEIGHT_M + 0.015 * clearance - toe_z, 0.01 * clearance - heel_z])
+    x[:, 2] += np.maximum.reduce([np.zeros_like(u), TOE_HEIGHT_M + 0.02 * clearance - toe_z, 0.01 * clearance - heel_z])
     return x[:, :3], x[:, 3], x[:, 4]
 
 
@@ -476,39 +480,44 @@ def _gait_motion(name, geo, gait, timeline, step_s, stride_m, first_side, fps, m
     stance = 2.0 * step_s * gait.duty_factor
     rocker_s, heel_off_s = gait.heel_rocker * stance, (1.0 - gait.heel_off) * stance
     holds, t_first, t_last = _plan_steps(geo, gait, timeline, step_s, stride_m, first_side)
-    t_end = max(t_last + _SETTLE_S, min_duration_s)
-    t = np.arange(int(np.ceil(t_end * fps - 1e-9)) + 1) / fps
-    planted = {side: _foot_track(geo, gait, holds[s], t, rocker_s, heel_off_s)[0] for side, s in _SIDES}
-    # gait phase: 0 at the left foot's mid-stance, pi at the right's; envelope 0 standing, 1 in gait
-    t_left = t_first + (0.0 if first_side > 0 else step_s) + gait.pelvis_over_foot * stance
-    theta = np.pi * (t - t_left) / step_s
-    env = np.minimum(_smooth(t / (t_first + 0.5 * step_s)), 1.0 - _smooth((t - (t_last - 1.5 * step_s)) / (1.5 * step_s + 0.5 * _SETTLE_S)))
+    t = np.arange(int(np.ceil(max(t_last + _SETTLE_S, min_duration_s) * fps - 1e-9)) + 1) / fps
+    # gait phase: 0 when the pelvis passes the left ankle, pi the right; envelope: 0 standing, 1 in gait
+    theta = np.pi * (t - t_first - (0.0 if first_side > 0 else step_s) - gait.pelvis_over_foot * stance) / step_s
+    env = np.minimum(_smooth(t / (t_first + 0.5 * step_s)),
+                     1.0 - _smooth((t - (t_last - 1.5 * step_s)) / (1.5 * step_s + 0.5 * _SETTLE_S)))
+    swing_phase = np.cos(theta + 2.0 * np.pi * gait.pelvis_over_foot * gait.duty_factor)  # -1: left leg forward
     xy, heading = timeline.at(t)
-    normal = np.column_stack([-np.sin(heading), np.cos(heading)])
-    xy = xy + (env * gait.sway_m * np.cos(theta))[:, None] * normal
-    lag = np.pi * gait.duty_factor  # the left leg is most forward at theta = -lag
-    swing_phase = np.cos(theta + lag)
+    xy = xy + (env * gait.sway_m * np.cos(theta))[:, None] * np.column_stack([-np.sin(heading), np.cos(heading)])
     yaw = heading - env * np.radians(gait.pelvis_rotation_deg) * swing_phase
     roll = env * np.radians(gait.pelvis_list_deg) * np.cos(theta)
     z = geo.standing_pelvis_z - env * (gait.pelvis_drop_per_height * geo.height - gait.bob_m * np.cos(2 * theta))
-    z = _feasible_pelvis_z(geo, xy, yaw, roll, z, planted, gait.max_extension, fps)
-    pelvis = np.column_stack([xy, z])
+    extension = env * gait.max_extension + (1.0 - env) * (_STAND_EXTENSION + 5e-4)
     root = _rot(2, yaw) @ _rot(0, roll)
-    feet = {side: _foot_track(geo, gait, holds[s], t, rocker_s, heel_off_s, pelvis + _apply(root, [0.0, s * geo.hip_half, 0.0]))
-            for side, s in _SIDES}
-    twist = 1.5 * env * gait.pelvis_rotation_deg * swing_phase
+    ankles = {side: _foot_track(geo, gait, holds[s], t, rocker_s, heel_off_s)[0] for side, s in _SIDES}
+    for _ in range(2):  # planted feet first, then the swinging ones too
+        z = _feasible_pelvis_z(geo, xy, yaw, roll, z, ankles, extension, fps)
+        pelvis = np.column_stack([xy, z])
+        feet = {side: _foot_track(geo, gait, holds[s], t, rocker_s, heel_off_s, pelvis + _apply(root, [0.0, s * geo.hip_half, 0.0]))
+                for side, s in _SIDES}
+        ankles = {side: f[0] for side, f in feet.items()}
+    trunk, head, arms = _gait_upper_body(geo, gait, env, swing_phase, np.degrees(yaw - heading))
+    knees = {side: _forward_knees(heading) + _forward_knees(np.arctan2(f[1][:, 1, 0], f[1][:, 0, 0])) for side, f in feet.items()}
+    legs = lambda root: _legs_local(geo, pelvis, root, ankles, {k: f[1] for k, f in feet.items()}, knees)
+    return _motion(name, geo, fps, pelvis, yaw, roll, trunk, head, arms, legs)
+
+
+def _gait_upper_body(geo, gait, env, swing_phase, pelvis_rotation_deg):
+    """Trunk, head and arm rotations of a gait: forward lean, thorax counter-rotating the pelvis,
+    head facing the heading, arms swinging opposite to the legs with the elbows bending forward."""
+    twist = -1.5 * pelvis_rotation_deg
+    lean = env * gait.trunk_lean_deg
     arms = {}
     for side, s in _SIDES:
-        c = -s * swing_phase
-        flex = env * (gait.arm_forward_deg + gait.arm_swing_deg * c)
-        elbow = 12.0 + env * (gait.elbow_deg - 12.0 + gait.elbow_swing_deg * (0.5 + 0.5 * c))
+        forward = -s * swing_phase  # +1: this arm forward, the other side's leg forward
+        flex = env * (gait.arm_forward_deg + gait.arm_swing_deg * forward)
+        elbow = 12.0 + env * (gait.elbow_deg - 12.0 + gait.elbow_swing_deg * (0.5 + 0.5 * forward))
         arms[f"{side}_upper_arm"], arms[f"{side}_forearm"] = _arm_local(flex, _rest_abduction(geo), elbow, s)
-    lean = env * gait.trunk_lean_deg
-    trunk = _trunk_local(lean, twist)
-    head = _head_local(-twist - np.degrees(yaw - heading), -lean)
-    knees = {side: _forward_knees(heading) + _forward_knees(np.arctan2(f[1][:, 1, 0], f[1][:, 0, 0])) for side, f in feet.items()}
-    legs = lambda root: _legs_local(geo, pelvis, root, {k: f[0] for k, f in feet.items()}, {k: f[1] for k, f in feet.items()}, knees)
-    return _motion(name, geo, fps, pelvis, yaw, roll, trunk, head, arms, legs)
+    return _trunk_local(lean, twist), _head_local(-twist - pelvis_rotation_deg, -lean), arms
 
 
 def _rest_abduction(geo) -> float:
@@ -517,8 +526,8 @@ def _rest_abduction(geo) -> float:
 
 def _feasible_pelvis_z(geo, xy, yaw, roll, z, ankles, max_extension, fps):
     """Lower the pelvis heights ``z (F,)`` wherever a planted leg (``ankles[side] (F, 3)``, NaN in
-    swing) would extend beyond ``max_extension`` of its length: by a smooth envelope of the
-    shortfall (max-filtered over 0.25 s, then Gaussian-smoothed), then clipped at 0.9995."""
+    swing) would extend beyond ``max_extension (F,)`` of its length: by a smooth envelope of the
+    shortfall (max-filtered over 0.12 s, then Gaussian-smoothed), then clipped at 0.9995."""
     def highest(extension):
         limit = np.full(len(z), np.inf)
         for side, s in _SIDES:
@@ -530,7 +539,7 @@ def _feasible_pelvis_z(geo, xy, yaw, roll, z, ankles, max_extension, fps):
         return limit
 
     shortfall = np.maximum(z - highest(max_extension), 0.0)
-    radius = max(int(round(0.25 * fps)), 1)
+    radius = max(int(round(0.12 * fps)), 1)
     sigma = radius / 3.0
     shortfall = ndimage.maximum_filter1d(shortfall, 2 * radius + 1, mode="nearest")
     shortfall = ndimage.gaussian_filter1d(shortfall, sigma, mode="nearest", truncate=3.0)
@@ -547,24 +556,28 @@ def _check_path(path_m) -> np.ndarray:
     if not np.isfinite(points).all():
         raise ValueError("Expected finite waypoints in path_m, got NaN or infinity")
     if np.abs(points[0]).max() > 1e-9:
-        raise ValueError(f"Expected path_m to start at (0, 0), the motion frame's origin, got {tuple(points[0])}")
+        raise ValueError(f"Expected path_m to start at (0, 0), the motion frame's origin, got {tuple(points[0].tolist())}")
     lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
     if lengths.min() < 0.05:
         i = int(np.argmin(lengths))
-        raise ValueError(f"Expected consecutive waypoints at least 0.05 m apart, got {lengths[i]:.3f} m between waypoints {i} and {i + 1}")
+        raise ValueError(f"Expected consecutive waypoints at least 0.05 m apart, "
+                         f"got {lengths[i]:.3f} m between waypoints {i} and {i + 1}")
     return points
 
 
 def _path_timeline(points, speed, gait: GaitParameters, ds=0.01, max_radius=0.5, align_s=1.0) -> _Timeline:
     """Pelvis base path along waypoints: corners rounded (radius <= ``max_radius``), speed limited by
-    the gait's acceleration and turn rate, starting and ending at rest, facing +x at the start."""
+    the gait's acceleration and turn rate, starting and ending at rest, facing +x at the start
+    (turning on the spot first when the path leaves more than 45 deg away from +x)."""
     seg = np.diff(points, axis=0)
     lengths = np.linalg.norm(seg, axis=1)
     directions = seg / lengths[:, None]
-    turns = np.arctan2(np.cross(directions[:-1], directions[1:]), np.sum(directions[:-1] * directions[1:], axis=1))
+    a, b = directions[:-1], directions[1:]
+    turns = np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1))
     if len(turns) and np.abs(turns).max() > np.radians(175.0):
         i = int(np.argmax(np.abs(turns)))
-        raise ValueError(f"Expected turns of at most 175 deg at waypoints, got {np.degrees(abs(turns[i])):.1f} deg at waypoint {i + 1}; add a waypoint to the side")
+        raise ValueError(f"Expected turns of at most 175 deg at waypoints, got {np.degrees(abs(turns[i])):.1f} deg "
+                         f"at waypoint {i + 1}; add a waypoint to the side")
     tangent = np.zeros(len(points))  # fillet tangent length at each waypoint
     radius = np.full(len(points), np.inf)
     for i, turn in enumerate(turns, start=1):
@@ -579,7 +592,8 @@ def _path_timeline(points, speed, gait: GaitParameters, ds=0.01, max_radius=0.5,
         start = points[i] + directions[i] * tangent[i]
         pieces.append((lengths[i] - tangent[i] - tangent[i + 1], start, headings[i], 0.0))
         if i + 1 < len(seg) and tangent[i + 1] > 0:
-            pieces.append((radius[i + 1] * abs(turns[i]), points[i + 1] - directions[i] * tangent[i + 1], headings[i], np.sign(turns[i]) / radius[i + 1]))
+            arc_start = points[i + 1] - directions[i] * tangent[i + 1]
+            pieces.append((radius[i + 1] * abs(turns[i]), arc_start, headings[i], np.sign(turns[i]) / radius[i + 1]))
     total = sum(p[0] for p in pieces)
     s = np.linspace(0.0, total, max(int(np.ceil(total / ds)), 2) + 1)
     xy, heading, curvature = np.zeros((len(s), 2)), np.zeros(len(s)), np.zeros(len(s))
@@ -603,8 +617,11 @@ def _path_timeline(points, speed, gait: GaitParameters, ds=0.01, max_radius=0.5,
     for i in range(len(s) - 2, -1, -1):
         v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2.0 * gait.acceleration_m_s2 * step[i]))
     t = np.concatenate([[0.0], np.cumsum(2.0 * step / (v[1:] + v[:-1]))])
-    heading = heading - heading0 * (1.0 - _smooth(t / min(align_s, t[-1])))
-    return _Timeline(t, xy, heading)
+    if abs(heading0) <= np.radians(45.0):  # turn towards the path while walking off
+        return _Timeline(t, xy, heading - heading0 * (1.0 - _smooth(t / min(align_s, t[-1]))))
+    turning = np.linspace(0.0, abs(heading0) / 1.2, 50)  # first turn on the spot at 1.2 rad/s on average
+    return _Timeline(np.concatenate([turning, turning[-1] + 1e-3 + t]), np.concatenate([np.zeros((50, 2)), xy]),
+                     np.concatenate([heading0 * _smooth(turning / turning[-1]), heading]))
 
 
 def _walk_like(name, body, path_m, speed_m_s, fps, rng, gait, speed_range) -> Motion:
@@ -623,7 +640,8 @@ def walk(body: BodyDimensions, path_m, speed_m_s: float = 1.2, fps: float = 30.0
 
     path_m : list of (x, y) waypoints in the motion frame, metres, starting at (0, 0). The pelvis
     follows the polyline with corners rounded (radius up to 0.5 m), slowing down in tight turns;
-    the person faces along the path (at frame 0 they face +x and turn towards the first segment).
+    the person faces along the path (at frame 0 they face +x: they turn towards a first segment
+    within 45 deg of +x while walking off, and on the spot first when it leaves further sideways).
     speed_m_s : cruise speed (0.3 to 2.0 m/s); steps of ``0.38 * height * sqrt(speed / 1.2)``
     (0.67 m, 1.8 steps/s at 1.75 m and 1.2 m/s), accelerating at 0.7 m/s^2 from and to rest.
     The motion lasts as long as the path takes, plus about 0.5 s to close the feet.
@@ -659,3 +677,302 @@ def turn(body: BodyDimensions, angle_deg: float, duration_s: float | None = None
     timeline = _Timeline(t, np.zeros((len(t), 2)), angle * _smooth(t / t_turn))
     motion = _gait_motion("turn", geo, gait, timeline, step_s, 1.0, 1.0 if angle >= 0 else -1.0, fps, duration)
     return Motion("turn", fps, motion.positions_m[: _n_frames(duration, fps)])
+
+
+# ----------------------------------------------------------------------------------- sitting
+_SEATED_ARMS = (20.0, 42.0, -14.0)  # shoulder flexion, elbow flexion, abduction less the standing one (deg)
+_SEATED_LEAN_DEG = -4.0
+
+
+def _seated_legs(geo: _Geometry, seat_height_m) -> tuple[float, float]:
+    """Seated hip height and ankle x (metres): thighs from the hips to knees above shanks tilted
+    10 deg back, the feet flat on the floor."""
+    seat = _check_range("seat_height_m", seat_height_m, 0.2, 0.75, " m")
+    hip_z = seat + SEAT_TO_HIP_M
+    knee_z = geo.ankle_height + geo.shank * np.cos(_SHANK_TILT_SEATED)
+    low, high = max(0.2, knee_z - SEAT_TO_HIP_M - 0.6 * geo.thigh), min(0.75, knee_z - SEAT_TO_HIP_M + 0.6 * geo.thigh)
+    if not low <= seat <= high:
+        raise ValueError(f"Expected seat_height_m between {low:.2f} and {high:.2f} m for a {geo.height:.2f} m person "
+                         f"(thighs within 37 deg of horizontal), got {seat}")
+    knee_x = np.sqrt(geo.thigh**2 - (knee_z - hip_z) ** 2)
+    return hip_z, float(knee_x - geo.shank * np.sin(_SHANK_TILT_SEATED))
+
+
+def seated_ankle_x_m(body: BodyDimensions, seat_height_m: float) -> float:
+    """Where the feet stand when seated (ankle x in the sitting motions' frame, metres); standing
+    in front of the seat, the pelvis is above them (the start of :func:`sit_down`)."""
+    return _seated_legs(_Geometry.of(body), seat_height_m)[1]
+
+
+def _sitting_motion(name, geo, fps, pelvis, lean, head_yaw, head_pitch, flex, elbow, seated, ankle_x) -> Motion:
+    """Motion with planted feet at ``ankle_x``: pelvis ``(F, 3)``, trunk and arm angles ``(F,)`` deg,
+    ``seated (F,)`` from 0 (standing arms) to 1 (hands on the thighs)."""
+    n = len(pelvis)
+    ankles, feet = _flat_feet(geo, n, ankle_x)
+    arms = {}
+    abduction = _rest_abduction(geo) + _SEATED_ARMS[2] * seated
+    for side, s in _SIDES:
+        arms[f"{side}_upper_arm"], arms[f"{side}_forearm"] = _arm_local(flex[side], abduction, elbow[side], s)
+    zero = np.zeros(n)
+    knees = _forward_knees(zero)
+    legs = lambda root: _legs_local(geo, pelvis, root, ankles, feet, knees)
+    return _motion(name, geo, fps, pelvis, zero, zero, _trunk_local(lean), _head_local(head_yaw, head_pitch), arms, legs)
+
+
+def sit_down(body: BodyDimensions, seat_height_m: float = 0.45, duration_s: float = 2.0, fps: float = 30.0, *,
+             rng: np.random.Generator) -> Motion:
+    """Sit down on a seat behind the person (see the module's seat convention).
+
+    Starts standing in front of the seat, the pelvis above the feet at
+    ``(seated_ankle_x_m(body, seat_height_m), 0)``, facing +x; the feet stay planted while the
+    hips move back and down onto the seat (hip joint centres ``seat_height_m + 0.08`` m above the
+    floor, above the origin), the trunk leaning forward about 30 deg mid-way, hands coming to rest on
+    the thighs. ``duration_s`` between 1 and 10 s."""
+    geo = _Geometry.of(body)
+    _check_rng(rng)
+    hip_z, ankle_x = _seated_legs(geo, seat_height_m)
+    duration = _check_range("duration_s", duration_s, 1.0, 10.0, " s")
+    fps = _check_range("fps", fps, 1.0, 1000.0)
+    peak_lean, delay = 30.0 + rng.uniform(-4.0, 4.0), rng.uniform(0.0, 0.05)
+    u = np.arange(_n_frames(duration, fps)) / fps / duration
+    z = geo.standing_pelvis_z + (hip_z - geo.standing_pelvis_z) * _smooth((u - 0.1 - delay) / (0.85 - delay))
+    x = ankle_x * (1.0 - _smooth((u - 0.05) / 0.8))
+    pelvis = np.column_stack([x, np.zeros_like(u), z])
+    ankles, _ = _flat_feet(geo, len(u), ankle_x)
+    pelvis[:, 2] = _feasible_pelvis_z(geo, pelvis[:, :2], 0.0 * u, 0.0 * u, z, ankles, np.full(len(u), _STAND_EXTENSION + 5e-4), fps)
+    bump = np.sin(np.pi * u) ** 2
+    lean = _SEATED_LEAN_DEG * _smooth(u) + peak_lean * bump
+    flex = _SEATED_ARMS[0] * _smooth(u) + 25.0 * bump
+    elbow = 12.0 + (_SEATED_ARMS[1] - 12.0) * _smooth(u)
+    arms = {side: flex for side, _ in _SIDES}, {side: elbow for side, _ in _SIDES}
+    return _sitting_motion("sit_down", geo, fps, pelvis, lean, 0.0 * u, -0.6 * lean, *arms, _smooth(u), ankle_x)
+
+
+def stand_up(body: BodyDimensions, seat_height_m: float = 0.45, duration_s: float = 2.0, fps: float = 30.0, *,
+             rng: np.random.Generator) -> Motion:
+    """Stand up from a seat: :func:`sit_down` played backwards. Starts seated (pelvis above the
+    origin), ends standing with the pelvis above the feet at ``(seated_ankle_x_m, 0)``."""
+    motion = sit_down(body, seat_height_m, duration_s, fps, rng=rng)
+    return Motion("stand_up", motion.fps, motion.positions_m[::-1].copy())
+
+
+def _wander(rng, t, amplitude, low_hz, high_hz, n=2):
+    """A small smooth random signal ``(F,)``: ``n`` sinusoids, zero at t = 0."""
+    out = np.zeros_like(t)
+    for f, phase, a in zip(rng.uniform(low_hz, high_hz, n), rng.uniform(0, 2 * np.pi, n), amplitude * rng.uniform(0.5, 1.0, n)):
+        out += a * (np.sin(2 * np.pi * f * t + phase) - np.sin(phase))
+    return out
+
+
+def sit_still(body: BodyDimensions, seat_height_m: float = 0.45, duration_s: float = 5.0, fps: float = 30.0, *,
+              rng: np.random.Generator) -> Motion:
+    """Sit nearly still (see the module's seat convention): breathing (trunk +/-0.6 deg at
+    0.2-0.3 Hz), slow head motion (yaw up to ~8 deg, pitch ~3 deg), hands on the thighs."""
+    geo = _Geometry.of(body)
+    _check_rng(rng)
+    hip_z, ankle_x = _seated_legs(geo, seat_height_m)
+    duration = _check_range("duration_s", duration_s, 0.1, 3600.0, " s")
+    fps = _check_range("fps", fps, 1.0, 1000.0)
+    t = np.arange(_n_frames(duration, fps)) / fps
+    lean = _SEATED_LEAN_DEG + _wander(rng, t, 0.6, 0.2, 0.3, 1)
+    head_yaw, head_pitch = _wander(rng, t, 5.0, 0.03, 0.15), _wander(rng, t, 2.0, 0.05, 0.2)
+    flex = {side: _SEATED_ARMS[0] + _wander(rng, t, 1.5, 0.05, 0.2) for side, _ in _SIDES}
+    elbow = {side: _SEATED_ARMS[1] + _wander(rng, t, 2.0, 0.05, 0.2) for side, _ in _SIDES}
+    pelvis = np.column_stack([np.zeros_like(t), np.zeros_like(t), np.full_like(t, hip_z)])
+    return _sitting_motion("sit_still", geo, fps, pelvis, lean, head_yaw, head_pitch - 0.6 * lean, flex, elbow, np.ones_like(t), ankle_x)
+
+
+# ----------------------------------------------------------------------------------- standing
+def _standing_pelvis_z(geo, dx):
+    """Pelvis height with the feet flat at x = 0 and the pelvis moved by ``dx`` along x."""
+    lateral = geo.hip_half - geo.stance_half
+    return geo.ankle_height + np.sqrt((_STAND_EXTENSION * geo.leg) ** 2 - lateral**2 - np.asarray(dx) ** 2)
+
+
+def _reach_posture(geo, targets: dict):
+    """Trunk lean, twist (deg), pelvis shift back and drop (m) bringing each shoulder within 0.92
+    arm lengths of its target at least cost (least bending, then least knee bending); the closest
+    posture when none does."""
+    lean = np.radians(np.arange(-10.0, 101.0, 1.0))[:, None]
+    d_min = np.sqrt(geo.thigh**2 + geo.shank**2 + 2 * geo.thigh * geo.shank * np.cos(np.radians(125.0)))
+    drop = np.linspace(0.0, geo.standing_pelvis_z - geo.ankle_height - d_min, 60)[None, :]
+    centre = np.mean(list(targets.values()), axis=0)
+    twist = np.clip(0.5 * np.arctan2(centre[1], centre[0]), -np.radians(35.0), np.radians(35.0))
+    dx = -0.09 * geo.height * np.sin(np.maximum(lean, 0.0))
+    drop = np.maximum(drop, geo.standing_pelvis_z - _standing_pelvis_z(geo, dx))
+    pelvis_z = geo.standing_pelvis_z - drop
+    neck = [dx + geo.spine * np.cos(twist) * np.sin(lean), geo.spine * np.sin(twist) * np.sin(lean), pelvis_z + geo.spine * np.cos(lean)]
+    worst = np.zeros(np.broadcast(lean, drop).shape)
+    cramped = np.zeros_like(worst)
+    for side, target in targets.items():
+        s = 1.0 if side == "left" else -1.0
+        shoulder = [neck[0] - s * geo.shoulder_half * np.sin(twist), neck[1] + s * geo.shoulder_half * np.cos(twist), neck[2]]
+        dist = np.sqrt(sum((target[i] - shoulder[i]) ** 2 for i in range(3)))
+        worst = np.maximum(worst, dist)
+        cramped += np.maximum(0.35 * geo.arm - dist, 0.0) ** 2
+    scale = geo.height / 1.75
+    cost = (np.degrees(lean) / 45.0) ** 2 + (drop / (0.2 * scale)) ** 2 + cramped / 0.01
+    reachable = worst <= 0.92 * geo.arm
+    cost = np.where(reachable, cost, np.inf) if reachable.any() else worst + 0.01 * geo.arm * cost
+    i, j = np.unravel_index(np.argmin(cost), cost.shape)
+    return float(np.degrees(lean[i, 0])), float(np.degrees(twist)), float(np.broadcast_to(dx, cost.shape)[i, j]), float(drop[i, j])
+
+
+def _reach_motion(name, geo, targets: dict, duration, fps, rng) -> Motion:
+    """Standing; reach each hand in ``targets`` ({side: (3,)}) over 40 % of the time, hold 20 %,
+    return; the trunk bends, twists and the knees bend as :func:`_reach_posture` finds, the posture
+    leading the hand on the way out and following it on the way back."""
+    lean_deg, twist_deg, dx, drop = _reach_posture(geo, targets)
+    t = np.arange(_n_frames(duration, fps)) / fps
+    out_s, back_s = (0.4 + rng.uniform(-0.03, 0.03)) * duration, 0.6 * duration
+    hand = _smooth(t / out_s) * (1.0 - _smooth((t - back_s) / (0.4 * duration)))
+    go = _smooth(t / (0.8 * out_s)) * (1.0 - _smooth((t - back_s - 0.08 * duration) / (0.32 * duration)))
+    n, zero = len(t), np.zeros(len(t))
+    lean, twist = go * lean_deg, go * twist_deg
+    pelvis = np.column_stack([go * dx, zero, zero])
+    pelvis[:, 2] = np.minimum(geo.standing_pelvis_z - go * drop, _standing_pelvis_z(geo, pelvis[:, 0]))
+    ankles, feet = _flat_feet(geo, n)
+    trunk = _trunk_local(lean, twist)  # also the trunk's world rotation: the root is the identity
+    arms = {}
+    for side, s in _SIDES:  # arms hang roughly vertically as the trunk bends
+        arms[f"{side}_upper_arm"], arms[f"{side}_forearm"] = _arm_local(0.9 * np.maximum(lean, 0.0), _rest_abduction(geo), 12.0 + zero, s)
+    legs = lambda root: _legs_local(geo, pelvis, root, ankles, feet, _forward_knees(zero))
+    head = _head_local(0.3 * twist, -0.5 * lean)
+    rest = _motion(name, geo, fps, pelvis, zero, zero, trunk, head, arms, legs).positions_m
+    for side, target in targets.items():
+        shoulder = rest[:, SIM_INDEX[f"{side}_shoulder"]]
+        goal = (1.0 - hand)[:, None] * rest[:, SIM_INDEX[f"{side}_hand"]] + hand[:, None] * np.asarray(target)
+        goal = shoulder + _soft_reach(goal - shoulder, geo.arm)
+        arms[f"{side}_upper_arm"], arms[f"{side}_forearm"] = _arm_ik_local(geo, shoulder, trunk, goal, 1.0 if side == "left" else -1.0)
+    return _motion(name, geo, fps, pelvis, zero, zero, trunk, head, arms, legs)
+
+
+def _soft_reach(v: np.ndarray, arm: float) -> np.ndarray:
+    """Shoulder-to-goal vectors ``(F, 3)`` with lengths beyond 0.95 arm lengths softly limited to
+    0.985: the elbow never snaps straight."""
+    d = np.linalg.norm(v, axis=1, keepdims=True)
+    knee, room = 0.95 * arm, 0.035 * arm
+    limited = np.where(d > knee, knee + room * np.tanh((d - knee) / room), d)
+    return v * limited / np.maximum(d, 1e-12)
+
+
+def _check_point(name, value) -> np.ndarray:
+    try:
+        p = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"Expected {name} to be (x, y, z) in metres, got {value!r}") from None
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise ValueError(f"Expected {name} to be 3 finite numbers (x, y, z) in metres, got {value!r}")
+    return p
+
+
+def reach(body: BodyDimensions, target_m, hand: str = "right", duration_s: float = 3.0, fps: float = 30.0, *,
+          rng: np.random.Generator) -> Motion:
+    """Standing with the feet planted, reach the wrist (``hand``: ``"left"``, ``"right"`` or
+    ``"both"``, the wrists then 6 cm either side) to ``target_m`` (x, y, z in the motion frame, metres: z 0 to 2.5, within 1.5 m
+    horizontally), hold, return. The trunk leans forward and twists towards the target and the
+    knees bend for low or distant targets (picking something from behind furniture); a target out
+    of reach is approached as closely as the posture allows. Reach 40 % of ``duration_s``, hold
+    20 %, return 40 %."""
+    geo = _Geometry.of(body)
+    _check_rng(rng)
+    target = _check_point("target_m", target_m)
+    if not 0.0 <= target[2] <= 2.5 or np.hypot(*target[:2]) > 1.5:
+        raise ValueError(f"Expected target_m with z between 0 and 2.5 m and within 1.5 m horizontally, got {tuple(target.tolist())}")
+    sides = {"left": ("left",), "right": ("right",), "both": ("left", "right")}
+    if hand not in sides:
+        raise ValueError(f"Expected hand to be one of {sorted(sides)}, got {hand!r}")
+    duration = _check_range("duration_s", duration_s, 1.0, 30.0, " s")
+    fps = _check_range("fps", fps, 1.0, 1000.0)
+    offset = {"left": 0.06 if hand == "both" else 0.0, "right": -0.06 if hand == "both" else 0.0}  # both: 12 cm apart
+    return _reach_motion("reach", geo, {side: target + [0.0, offset[side], 0.0] for side in sides[hand]}, duration, fps, rng)
+
+
+def bend(body: BodyDimensions, distance_m: float = 0.35, height_m: float = 0.1, duration_s: float = 3.0, fps: float = 30.0, *,
+         rng: np.random.Generator) -> Motion:
+    """Bend forward and pick something up with both hands from ``height_m`` (wrist height, 0 to
+    0.6 m) at ``distance_m`` (0.1 to 0.8 m) in front of the feet, then stand back up (as
+    :func:`reach`: down 40 % of ``duration_s``, hold 20 %, up 40 %)."""
+    geo = _Geometry.of(body)
+    _check_rng(rng)
+    x = _check_range("distance_m", distance_m, 0.1, 0.8, " m")
+    z = _check_range("height_m", height_m, 0.0, 0.6, " m")
+    duration = _check_range("duration_s", duration_s, 1.0, 30.0, " s")
+    fps = _check_range("fps", fps, 1.0, 1000.0)
+    return _reach_motion("bend", geo, {"left": np.array([x, 0.08, z]), "right": np.array([x, -0.08, z])}, duration, fps, rng)
+
+
+def idle(body: BodyDimensions, duration_s: float = 5.0, fps: float = 30.0, *, rng: np.random.Generator) -> Motion:
+    """Stand with natural sway: pelvis sway of 1-2 cm (lateral, 0.2-0.3 Hz; smaller front-back),
+    small trunk, arm and head motion (head yaw up to ~8 deg)."""
+    geo = _Geometry.of(body)
+    _check_rng(rng)
+    duration = _check_range("duration_s", duration_s, 0.1, 3600.0, " s")
+    fps = _check_range("fps", fps, 1.0, 1000.0)
+    t = np.arange(_n_frames(duration, fps)) / fps
+    n = len(t)
+    x, y = _wander(rng, t, 0.004, 0.1, 0.25), _wander(rng, t, 0.007, 0.2, 0.3)
+    yaw = np.radians(_wander(rng, t, 1.0, 0.05, 0.2))
+    pelvis = np.column_stack([x, y, np.zeros(n)])
+    ankles, feet = _flat_feet(geo, n)
+    pelvis[:, 2] = _feasible_pelvis_z(geo, pelvis[:, :2], yaw, 0.0 * t, np.full(n, geo.standing_pelvis_z), ankles,
+                                      np.full(n, _STAND_EXTENSION + 5e-4), fps)
+    arms = {}
+    for side, s in _SIDES:
+        flex, elbow = _wander(rng, t, 2.0, 0.05, 0.3), 12.0 + _wander(rng, t, 3.0, 0.05, 0.3)
+        arms[f"{side}_upper_arm"], arms[f"{side}_forearm"] = _arm_local(flex, _rest_abduction(geo), elbow, s)
+    trunk = _trunk_local(1.0 + _wander(rng, t, 0.6, 0.2, 0.3, 1), -np.degrees(yaw) * 0.5)
+    head = _head_local(_wander(rng, t, 5.0, 0.03, 0.15), _wander(rng, t, 2.0, 0.05, 0.2))
+    legs = lambda root: _legs_local(geo, pelvis, root, ankles, feet, _forward_knees(yaw))
+    return _motion("idle", geo, fps, pelvis, yaw, 0.0 * t, trunk, head, arms, legs)
+
+
+# ----------------------------------------------------------------------------------- registry
+PROCEDURAL_MOTIONS = {"walk": walk, "jog": jog, "turn": turn, "sit_down": sit_down, "stand_up": stand_up,
+                      "sit_still": sit_still, "reach": reach, "bend": bend, "idle": idle}
+#: Keys a scenario may put among a segment's params for its placement (not the motion): accepted
+#: and ignored by :func:`make_procedural`.
+PLACEMENT_PARAMS = ("seat_offset_m",)
+_KINDS = {"path_m": "path", "target_m": "point", "hand": "text", "angle_deg": "number", "speed_m_s": "number",
+          "duration_s": "number", "seat_height_m": "number", "distance_m": "number", "height_m": "number", "seat_offset_m": "number"}
+
+
+def _check_kind(motion: str, key: str, value, kind: str, optional: bool) -> None:
+    def fail(expected):
+        raise ValueError(f"Expected parameter {key!r} of motion {motion!r} to be {expected}, got {type(value).__name__} {value!r}")
+
+    if value is None and optional:
+        return
+    is_number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "number" and not is_number(value):
+        fail("a number")
+    if kind == "text" and not isinstance(value, str):
+        fail("a string")
+    if kind in ("path", "point"):
+        size = 3 if kind == "point" else 2
+        rows = [value] if kind == "point" else value
+        row_ok = lambda r: isinstance(r, (list, tuple)) and len(r) == size and all(map(is_number, r))
+        if not isinstance(value, (list, tuple)) or not all(map(row_ok, rows)):
+            fail("a list of [x, y] waypoints (numbers)" if kind == "path" else "[x, y, z] (3 numbers)")
+
+
+def make_procedural(name: str, body: BodyDimensions, params: dict, fps: float, rng: np.random.Generator) -> Motion:
+    """The procedural motion ``name`` (a key of :data:`PROCEDURAL_MOTIONS`) of ``body`` with
+    ``params`` as written in a scenario file (e.g. ``{"path_m": [[0, 0], [3, 0]], "speed_m_s": 1.0}``).
+
+    Raises ``ValueError`` for an unknown motion, an unknown or missing parameter, a parameter of
+    the wrong type (each message names the expected and the received) or an invalid value."""
+    if name not in PROCEDURAL_MOTIONS:
+        raise ValueError(f"Unknown procedural motion {name!r}; expected one of {sorted(PROCEDURAL_MOTIONS)}")
+    if not isinstance(params, dict):
+        raise ValueError(f"Expected params of motion {name!r} to be a dict, got {type(params).__name__}")
+    function = PROCEDURAL_MOTIONS[name]
+    signature = {p.name: p for p in list(inspect.signature(function).parameters.values())[1:] if p.name not in ("fps", "rng")}
+    for key, value in params.items():
+        if key not in signature and key not in PLACEMENT_PARAMS:
+            raise ValueError(f"Unknown parameter {key!r} for procedural motion {name!r}; expected some of {sorted(signature)}")
+        _check_kind(name, key, value, _KINDS[key], key in signature and signature[key].default is None)
+    missing = [key for key, p in signature.items() if p.default is inspect.Parameter.empty and key not in params]
+    if missing:
+        raise ValueError(f"Missing parameter {missing[0]!r} for procedural motion {name!r} (required: {missing})")
+    return function(body, fps=fps, rng=rng, **{k: v for k, v in params.items() if k in signature})

@@ -239,7 +239,9 @@ class SensorModel:
 
 
 #: Kinect v1 (structured light), ROS default intrinsics (fx = fy = 525, cx = 319.5, cy = 239.5).
-KINECT_V1 = SensorModel("kinect_v1", Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480))
+#: OpenNI-driven Kinects (as the paper's) report up to 8-10 m (the TUM frame here reaches 9.3 m), with
+#: the noise growing as z^2; the SDK's "default range" of 4 m is a recommendation, not a cut.
+KINECT_V1 = SensorModel("kinect_v1", Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480), far_m=8.0)
 #: Kinect v2 (time of flight): Fankhauser noise, no quantisation or shadow, flying pixels at edges.
 KINECT_V2 = SensorModel(
     "kinect_v2", Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424), axial=FANKHAUSER_2015_AXIAL,

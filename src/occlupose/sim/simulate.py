@@ -27,7 +27,7 @@ from .render import Primitives, render
 from .scenario import Scenario, ScenarioError, Segment
 from .skeleton import SIM_JOINTS, BodyDimensions, Motion, pelvis_of
 
-__all__ = ["Simulation", "simulate", "build_cameras", "person_track", "BLEND_S"]
+__all__ = ["Simulation", "simulate", "build_cameras", "person_track", "seat_placement", "segment_motion", "BLEND_S"]
 
 #: Cross-fade between consecutive segments of a person (seconds).
 BLEND_S = 0.4
@@ -80,7 +80,7 @@ def _check_looks_at_something(scenario: Scenario, camera: Camera) -> None:
 
 
 # ----------------------------------------------------------------------------------- people
-def _segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng) -> Motion:
+def segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng) -> Motion:
     if seg.motion != "file":
         from .procedural import make_procedural
 
@@ -105,17 +105,22 @@ def _segment_motion(seg: Segment, body: BodyDimensions, scenario: Scenario, rng)
         raise ScenarioError(f"motion file {path} not found") from None
 
 
-def _placement(seg: Segment, scenario: Scenario, motion: Motion):
-    """Rotation (yaw, rad) and translation (3,) putting the motion's frame into the room."""
-    if seg.seat is None:
-        return np.radians(seg.yaw_deg), np.array([*seg.position_m, 0.0])
-    seat, yaw = scenario.furniture_named(seg.seat).seat_point(seg.start_s, seg.params.get("seat_offset_m", 0.0))
-    # the seated pelvis of the motion (its frames with the pelvis lowest) goes onto the seat point
+def seat_placement(furniture, t_s: float, motion: Motion, seat_offset_m: float = 0.0):
+    """Yaw (rad) and translation (3,) putting a sitting motion onto ``furniture``'s seat: the
+    motion's seated pelvis (its frames with the pelvis lowest) lands on the seat point."""
+    seat, yaw = furniture.seat_point(t_s, seat_offset_m)
     pelvis = pelvis_of(motion.positions_m)
     seated = pelvis[:, 2] <= pelvis[:, 2].min() + 0.03
     ox, oy = pelvis[seated, :2].mean(axis=0)
     c, s = np.cos(yaw), np.sin(yaw)
     return yaw, np.array([seat[0] - (c * ox - s * oy), seat[1] - (s * ox + c * oy), 0.0])
+
+
+def _placement(seg: Segment, scenario: Scenario, motion: Motion):
+    """Rotation (yaw, rad) and translation (3,) putting the motion's frame into the room."""
+    if seg.seat is None:
+        return np.radians(seg.yaw_deg), np.array([*seg.position_m, 0.0])
+    return seat_placement(scenario.furniture_named(seg.seat), seg.start_s, motion, seg.params.get("seat_offset_m", 0.0))
 
 
 def person_track(person, scenario: Scenario, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +130,7 @@ def person_track(person, scenario: Scenario, rng) -> tuple[np.ndarray, np.ndarra
     segments = sorted(person.segments, key=lambda s: s.start_s)
     placed = []
     for seg in segments:
-        motion = _segment_motion(seg, body, scenario, rng)
+        motion = segment_motion(seg, body, scenario, rng)
         yaw, shift = _placement(seg, scenario, motion)
         rot = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
         placed.append((seg, motion, rot, shift))
