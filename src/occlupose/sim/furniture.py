@@ -21,6 +21,8 @@ DEFAULT_SIZES = {
     "shelf": (0.9, 0.35, 1.8),
 }
 DEFAULT_SEAT = {"couch": 0.42, "chair": 0.45}
+#: Seated hip joints lie this far behind the seat's front edge (the procedural motions' seat convention).
+SEAT_DEPTH_TO_PELVIS_M = 0.20
 
 
 def _box(cx, cy, cz, hx, hy, hz):
@@ -136,6 +138,7 @@ class Furniture:
         xy, yaw = self.pose_at(t_s)
         _, d, _ = self.size
         c, s = np.cos(yaw), np.sin(yaw)
-        local = np.array([offset_x_m, -0.05 if self.kind == "couch" else -0.02])
+        # the seated pelvis sits SEAT_FRONT_X_M behind the seat's front edge (procedural's convention)
+        local = np.array([offset_x_m, -d / 2 + SEAT_DEPTH_TO_PELVIS_M])
         point = xy + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
         return np.array([point[0], point[1], self.seat_height]), yaw - np.pi / 2

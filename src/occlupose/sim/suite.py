@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from .scenario import Scenario, Segment, parse_scenario
-from .simulate import _placement, segment_motion, simulate
+from .simulate import Simulation, _placement, segment_motion, simulate
 from .skeleton import BodyDimensions, facing_of, pelvis_of
 
-__all__ = ["Choreography", "SEQUENCES", "suite_scenarios", "render_suite", "default_motion_dir"]
+__all__ = ["Choreography", "SEQUENCES", "suite_scenarios", "render_suite", "suite_pictures", "default_motion_dir"]
 
 ROOM = [6.0, 5.0, 2.8]
 KINECT = {"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}
@@ -147,6 +147,7 @@ class SequenceSpec:
     start_yaw_deg: float = 0.0
     cameras: tuple = (KINECT,)
     extra_people: tuple = ()  # (start_xy, yaw, choreograph) for more people
+    picture_s: float = 20.0  # the moment shown in docs/suite.md
 
 
 def _couch(x=3.0, y=4.45, name="couch"):
@@ -171,12 +172,13 @@ def _seq01(c: Choreography, quick):
 
 def _seq02(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((5.0, 3.7)).walk((1.0, 3.7))
+        c.walk((4.7, 3.7)).walk((1.3, 3.7))
 
 
 def _seq03(c, quick):
     for _ in range(1 if quick else 2):
-        c.walk((1.3, 3.9), (2.2, 3.9)).idle(_hold(quick, 4.0)).walk((4.3, 3.9)).idle(_hold(quick, 3.0)).walk((1.3, 3.9), (1.2, 2.2))
+        c.walk((1.35, 3.0), (1.3, 3.9), (2.2, 3.9)).idle(_hold(quick, 4.0)).walk((4.3, 3.9)).idle(_hold(quick, 3.0))
+        c.walk((1.3, 3.9), (1.35, 3.0), (2.0, 2.4))
 
 
 def _seq04(c, quick):
@@ -196,13 +198,13 @@ def _seq05(c, quick):
 
 def _seq06(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((1.6, 2.4), (1.6, 4.2), (4.6, 4.2), (4.6, 2.4), (1.0, 2.4))
+        c.walk((1.95, 2.7), (1.3, 3.5), (1.6, 4.4), (4.4, 4.4), (4.7, 3.5), (4.05, 2.7), (3.0, 2.5))
 
 
 def _seq07(c, quick):
-    for _ in range(1 if quick else 5):
-        c.turn_to(0.0).clip("cmu_iclone_retarget/002_03.bvh", {"motion": "idle", "params": {"duration_s": 1.5}})
-        c.walk((4.8, 2.3), (4.8, 4.2), (1.2, 4.2), (1.2, 2.3), jog=True, speed=2.4)
+    for _ in range(1 if quick else 6):
+        c.walk((4.0, 2.4), (4.8, 3.3), (4.0, 4.3), (2.0, 4.3), (1.2, 3.3), (2.0, 2.4), jog=True, speed=2.4)
+    c.walk((1.3, 4.3)).turn_to(0.0).clip("cmu_iclone_retarget/002_03.bvh", {"motion": "idle", "params": {"duration_s": 1.5}})
 
 
 def _seq08(c, quick):
@@ -218,48 +220,48 @@ def _seq09(c, quick):
     for take in (["s01_e01"] if quick else ["s01_e01", "s03_e01", "s05_e01"]):
         c.sit_clip(f"skeleton_kinect/joints_{take}.txt", "chair")
         if not quick:
-            c.walk((4.3, 3.7), (4.3, 2.3), (1.7, 2.3), (1.7, 3.7))
+            c.walk((4.0, 3.7), (4.0, 2.4), (2.0, 2.4), (2.0, 3.7))
 
 
 def _seq10(c, quick):
-    c.sit("couch", _hold(quick, 12.0), via=[(1.9, 3.9)]).walk((4.2, 3.85), (5.2, 2.5), (1.2, 2.5))
+    c.sit("couch", _hold(quick, 12.0), via=[(1.9, 3.9)]).walk((4.3, 3.85), (4.2, 2.6), (1.8, 2.6))
     c.sit("couch", _hold(quick, 10.0), via=[(1.9, 3.9)]).walk((4.2, 3.85), (5.2, 2.6))
 
 
 def _seq11(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((5.0, 3.2)).idle(_hold(quick, 2.0)).walk((1.0, 3.2))
+        c.walk((4.6, 3.2)).idle(_hold(quick, 2.0)).walk((1.4, 3.2))
 
 
 def _seq12(c, quick):
     c.walk((3.0, 3.5)).turn_to(-90.0).clip(BANDAI2 + "wave-both-hands_normal_001.bvh", IDLE(3.0))
     for _ in range(0 if quick else 2):
-        c.walk((4.5, 3.0)).walk((1.5, 3.0)).turn_to(-90.0).bend(0.4, 0.1).clip(BANDAI1 + "bye_normal_001.bvh", IDLE(3.0))
+        c.walk((4.3, 3.0)).walk((1.7, 3.0)).turn_to(-90.0).bend(0.4, 0.1).clip(BANDAI1 + "bye_normal_001.bvh", IDLE(3.0))
 
 
 def _seq13(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((5.0, 3.6)).walk((1.0, 3.6))
+        c.walk((4.7, 3.6)).walk((1.3, 3.6))
 
 
 def _crossing_a(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((5.2, 3.0)).walk((0.8, 3.0))
+        c.walk((4.4, 3.0)).walk((1.6, 3.0))
 
 
 def _crossing_b(c, quick):
     for _ in range(1 if quick else 4):
-        c.walk((0.8, 3.8)).walk((5.2, 3.8))
+        c.walk((1.1, 3.8)).walk((4.9, 3.8))
 
 
 SEQUENCES: tuple[SequenceSpec, ...] = (
     SequenceSpec("seq01_couch_behind_table", "seated on a couch behind a table for most of the sequence: legs hidden (paper seq 1)",
-                 (_couch(), _table()), _seq01),
+                 (_couch(), _table()), _seq01, picture_s=25.0),
     SequenceSpec("seq02_walk_behind_couch", "walking back and forth behind a couch: the legs disappear", (_couch(3.0, 2.9),), _seq02,
-                 start_xy=(1.0, 3.7)),
+                 start_xy=(1.3, 3.7)),
     SequenceSpec("seq03_enter_leave_occlusion", "entering and leaving the occlusion of a shelf and a tall box",
                  ({"type": "shelf", "position_m": [2.2, 3.3], "size_m": [1.0, 0.35, 1.2]}, {"type": "box", "position_m": [4.3, 3.3], "size_m": [0.8, 0.5, 1.0]}),
-                 _seq03, start_xy=(1.2, 2.2)),
+                 _seq03, start_xy=(2.0, 2.4), start_yaw_deg=120.0),
     SequenceSpec("seq04_reach_behind_table", "reaching and bending behind a table: hands and legs partly hidden",
                  (_table(3.0, 3.4, 1.4),), _seq04, start_xy=(1.0, 4.1)),
     SequenceSpec("seq05_bend_behind_boxes", "bending to the floor behind boxes (HDM05 and CMU bend clips)",
@@ -267,9 +269,9 @@ SEQUENCES: tuple[SequenceSpec, ...] = (
                  _seq05, start_xy=(1.0, 3.9)),
     SequenceSpec("seq06_walk_among_chairs", "walking a loop among chairs and a table: legs hidden part of the time",
                  (_table(3.1, 3.3, 1.2), {"type": "chair", "position_m": [2.3, 3.3], "yaw_deg": 90}, {"type": "chair", "position_m": [3.9, 3.3], "yaw_deg": -90}),
-                 _seq06, start_xy=(1.0, 2.4)),
+                 _seq06, start_xy=(3.0, 2.5), start_yaw_deg=170.0),
     SequenceSpec("seq07_jogging", "jogging laps around a table (procedural jog, CMU jog clip)", (_table(3.0, 3.25, 1.6),), _seq07,
-                 start_xy=(1.2, 2.3), start_yaw_deg=90.0),
+                 start_xy=(2.0, 2.4), start_yaw_deg=0.0),
     SequenceSpec("seq08_gestures_behind_table", "arm gestures standing behind a table (Bandai-Namco clips): only the upper body is seen",
                  (_table(3.0, 3.4, 1.6),), _seq08, start_xy=(1.0, 4.0)),
     SequenceSpec("seq09_sit_on_chair_behind_table", "real sit-down and stand-up (UTKinect) on a chair behind a table",
@@ -278,16 +280,16 @@ SEQUENCES: tuple[SequenceSpec, ...] = (
     SequenceSpec("seq10_couch_enter_exit", "sitting on a couch behind a table, leaving and coming back (paper seq 10)",
                  (_couch(), _table()), _seq10),
     SequenceSpec("seq11_walk_past_low_box", "walking past a low box: a small, brief occlusion of the feet",
-                 ({"type": "box", "position_m": [3.0, 2.8], "size_m": [1.0, 0.4, 0.45]},), _seq11, start_xy=(1.0, 3.2)),
-    SequenceSpec("seq12_no_occlusion", "no occluding object: walking, gestures, bending (paper seq 12)", (), _seq12, start_xy=(1.0, 3.0)),
+                 ({"type": "box", "position_m": [3.0, 2.8], "size_m": [1.0, 0.4, 0.45]},), _seq11, start_xy=(1.4, 3.2)),
+    SequenceSpec("seq12_no_occlusion", "no occluding object: walking, gestures, bending (paper seq 12)", (), _seq12, start_xy=(1.7, 3.0)),
     SequenceSpec("seq13_chair_moved", "a chair moved mid-sequence: the background must update while a person walks",
                  ({"type": "chair", "position_m": [1.8, 2.0], "yaw_deg": 30.0,
-                   "moves": [{"at_s": 2.0, "duration_s": 1.5, "to_position_m": [4.2, 2.1], "to_yaw_deg": -20.0}]},), _seq13, start_xy=(1.0, 3.6)),
+                   "moves": [{"at_s": 2.0, "duration_s": 1.5, "to_position_m": [4.2, 2.1], "to_yaw_deg": -20.0}]},), _seq13, start_xy=(1.3, 3.6)),
     SequenceSpec("seq14_two_people_crossing", "two people crossing in front of each other: label merge and split, stable IDs",
-                 ({"type": "box", "position_m": [5.4, 4.6], "size_m": [0.6, 0.5, 0.5]},), _crossing_a, start_xy=(0.8, 3.0),
-                 extra_people=(((5.2, 3.8), 180.0, _crossing_b),)),
+                 ({"type": "box", "position_m": [5.4, 4.6], "size_m": [0.6, 0.5, 0.5]},), _crossing_a, start_xy=(1.6, 3.0),
+                 extra_people=(((4.9, 3.8), 180.0, _crossing_b),)),
     SequenceSpec("seq15_two_cameras_behind_couch", "seq02 seen by two cameras: the side camera sees the legs the front one cannot",
-                 (_couch(3.0, 2.9),), _seq02, start_xy=(1.0, 3.7), cameras=(KINECT, SIDE_KINECT)),
+                 (_couch(3.0, 2.9),), _seq02, start_xy=(1.3, 3.7), cameras=(KINECT, SIDE_KINECT)),
 )
 
 
@@ -313,6 +315,31 @@ def suite_scenarios(name: str = "paper", quick: bool = False, motion_dir=None, s
         raise ValueError(f"Expected a suite name among ['paper'], got {name!r}")
     motion_dir = Path(motion_dir) if motion_dir is not None else default_motion_dir()
     return [_scenario(spec, quick, motion_dir, seed + i) for i, spec in enumerate(SEQUENCES)]
+
+
+def suite_pictures(out_dir, name: str = "paper", motion_dir=None) -> list[Path]:
+    """One picture per sequence of the full suite (depth with the ground-truth skeleton, hidden
+    joints hollow red), rendered directly from the simulation: ``out_dir/<sequence>.png``."""
+    from .preview import draw_skeletons
+    import cv2
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    specs = {spec.name: spec for spec in SEQUENCES}
+    for scenario in suite_scenarios(name, False, motion_dir):
+        sim = Simulation(scenario)
+        frame = min(int(specs[scenario.name].picture_s * scenario.fps), scenario.n_frames - 1)
+        truth = sim.render_frame(frame)
+        camera = sim.cameras[0]
+        positions = sim.positions[frame, :, :15].copy()
+        positions[~sim.present[frame]] = np.nan
+        image = draw_skeletons(truth.depth_m[camera.name], camera, positions, truth.joints_visible[0, :, :15],
+                               f"{scenario.name}  t = {frame / scenario.fps:.0f} s")
+        path = out_dir / f"{scenario.name}.png"
+        cv2.imwrite(str(path), image)
+        written.append(path)
+    return written
 
 
 def render_suite(name: str, out_dir: Path, quick: bool = False, progress: bool = True, motion_dir=None, only=None) -> list[Path]:
