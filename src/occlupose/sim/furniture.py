@@ -15,6 +15,7 @@ __all__ = ["PRESETS", "DEFAULT_SIZES", "Furniture", "Move", "preset_boxes"]
 
 DEFAULT_SIZES = {
     "table": (1.2, 0.7, 0.75),
+    "desk": (1.4, 0.7, 0.75),
     "couch": (2.0, 0.9, 0.85),
     "chair": (0.45, 0.5, 0.9),
     "box": (0.5, 0.5, 0.5),
@@ -39,6 +40,12 @@ def preset_boxes(kind: str, size, seat_height_m: float | None = None) -> list[li
             for sy in (-1, 1):
                 boxes.append(_box(sx * (w / 2 - leg), sy * (d / 2 - leg), (h - top) / 2, leg / 2, leg / 2, (h - top) / 2))
         return boxes
+    if kind == "desk":  # a table with side panels and a modesty panel on its front (-y) side
+        top, side, panel = 0.04, 0.03, 0.02
+        return [_box(0, 0, h - top / 2, w / 2, d / 2, top / 2),
+                _box(-(w / 2 - side / 2), 0, (h - top) / 2, side / 2, d / 2, (h - top) / 2),
+                _box(w / 2 - side / 2, 0, (h - top) / 2, side / 2, d / 2, (h - top) / 2),
+                _box(0, -(d / 2 - panel / 2), (h - top + 0.08) / 2, w / 2 - side, panel / 2, (h - top - 0.08) / 2)]
     if kind == "couch":
         seat = seat_height_m if seat_height_m is not None else DEFAULT_SEAT["couch"]
         back, arm = 0.2, 0.18

@@ -154,8 +154,8 @@ def _couch(x=3.0, y=4.45, name="couch"):
     return {"type": "couch", "name": name, "position_m": [x, y], "yaw_deg": 0.0}
 
 
-def _table(x=3.0, y=3.3, w=1.4, name="table"):
-    return {"type": "table", "name": name, "position_m": [x, y], "size_m": [w, 0.7, 0.75]}
+def _table(x=3.0, y=3.3, w=1.4, name="table", kind="table"):
+    return {"type": kind, "name": name, "position_m": [x, y], "size_m": [w, 0.7, 0.75]}
 
 
 BANDAI1, BANDAI2 = "bandai_namco_ds1/dataset-1_", "bandai_namco_ds2/dataset-2_"
@@ -256,7 +256,7 @@ def _crossing_b(c, quick):
 
 SEQUENCES: tuple[SequenceSpec, ...] = (
     SequenceSpec("seq01_couch_behind_table", "seated on a couch behind a table for most of the sequence: legs hidden (paper seq 1)",
-                 (_couch(), _table()), _seq01, picture_s=25.0),
+                 (_couch(), _table(kind="desk")), _seq01, picture_s=25.0),
     SequenceSpec("seq02_walk_behind_couch", "walking back and forth behind a couch: the legs disappear", (_couch(3.0, 2.9),), _seq02,
                  start_xy=(1.3, 3.7)),
     SequenceSpec("seq03_enter_leave_occlusion", "entering and leaving the occlusion of a shelf and a tall box",
@@ -278,13 +278,14 @@ SEQUENCES: tuple[SequenceSpec, ...] = (
                  ({"type": "chair", "name": "chair", "position_m": [3.0, 4.1], "yaw_deg": 0.0, "seat_height_m": 0.38}, _table(3.0, 3.0, 1.2)),
                  _seq09, start_xy=(3.0, 3.75), start_yaw_deg=-90.0),
     SequenceSpec("seq10_couch_enter_exit", "sitting on a couch behind a table, leaving and coming back (paper seq 10)",
-                 (_couch(), _table()), _seq10),
+                 (_couch(), _table(kind="desk")), _seq10),
     SequenceSpec("seq11_walk_past_low_box", "walking past a low box: a small, brief occlusion of the feet",
                  ({"type": "box", "position_m": [3.0, 2.8], "size_m": [1.0, 0.4, 0.45]},), _seq11, start_xy=(1.4, 3.2)),
     SequenceSpec("seq12_no_occlusion", "no occluding object: walking, gestures, bending (paper seq 12)", (), _seq12, start_xy=(1.7, 3.0)),
     SequenceSpec("seq13_chair_moved", "a chair moved mid-sequence: the background must update while a person walks",
-                 ({"type": "chair", "position_m": [1.8, 2.0], "yaw_deg": 30.0,
-                   "moves": [{"at_s": 2.0, "duration_s": 1.5, "to_position_m": [4.2, 2.1], "to_yaw_deg": -20.0}]},), _seq13, start_xy=(1.3, 3.6)),
+                 ({"type": "chair", "position_m": [2.3, 2.3], "yaw_deg": 30.0,
+                   "moves": [{"at_s": 20.0, "duration_s": 1.5, "to_position_m": [3.9, 2.4], "to_yaw_deg": -20.0}]},), _seq13,
+                 start_xy=(1.3, 3.6), picture_s=24.0),
     SequenceSpec("seq14_two_people_crossing", "two people crossing in front of each other: label merge and split, stable IDs",
                  ({"type": "box", "position_m": [5.4, 4.6], "size_m": [0.6, 0.5, 0.5]},), _crossing_a, start_xy=(1.6, 3.0),
                  extra_people=(((4.9, 3.8), 180.0, _crossing_b),)),
@@ -294,8 +295,11 @@ SEQUENCES: tuple[SequenceSpec, ...] = (
 
 
 def _scenario(spec: SequenceSpec, quick: bool, motion_dir: Path | None, seed: int) -> Scenario:
+    furniture = [dict(f) for f in spec.furniture]
+    if quick:  # furniture moves happen at the same fraction of the shorter sequence
+        furniture = [{**f, "moves": [{**m, "at_s": m["at_s"] * 0.1} for m in f["moves"]]} if "moves" in f else f for f in furniture]
     base = {"name": spec.name, "description": spec.tests, "duration_s": 50.0, "fps": 30.0, "seed": seed,
-            "room": {"size_m": ROOM}, "furniture": [dict(f) for f in spec.furniture], "cameras": [dict(c) for c in spec.cameras]}
+            "room": {"size_m": ROOM}, "furniture": furniture, "cameras": [dict(c) for c in spec.cameras]}
     draft = parse_scenario(base, spec.name, str(motion_dir or "."))
     rng = np.random.default_rng([seed, 0])
     people = []
