@@ -21,6 +21,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_stages12.py
+	cd benchmarks && ../$(BIN)/python bench_simulate.py
 
 clean:
 	rm -rf $(VENV) demo_output .pytest_cache .hypothesis

@@ -96,3 +96,17 @@ def test_a_camera_looking_at_nothing_is_refused():
     up = dict(CAMERA, look_at_m=[3.0, 0.3, 2.7])  # at the ceiling right above it
     with pytest.raises(ScenarioError, match="looks at nothing"):
         Simulation(walker(cameras=(up,)))
+
+
+def test_the_example_scenario_in_the_readme_loads_and_renders(tmp_path):
+    from pathlib import Path
+
+    from occlupose.sim.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "living_room.toml")
+    assert scenario.n_frames == 600 and [f.kind for f in scenario.furniture] == ["couch", "desk", "chair"]
+    sim = Simulation(scenario)
+    seated = sim.render_frame(300).joints_visible[0, 0]  # 10 s: on the couch behind the desk
+    assert seated[SIM_INDEX["head"]] and not seated[SIM_INDEX["left_knee"]]
+    steps = np.linalg.norm(np.diff(sim.positions, axis=0), axis=-1)
+    assert steps.max() < 0.35
