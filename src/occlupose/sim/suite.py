@@ -323,7 +323,7 @@ def suite_scenarios(name: str = "paper", quick: bool = False, motion_dir=None, s
 
 def suite_pictures(out_dir, name: str = "paper", motion_dir=None) -> list[Path]:
     """One picture per sequence of the full suite (depth with the ground-truth skeleton, hidden
-    joints hollow red), rendered directly from the simulation: ``out_dir/<sequence>.png``."""
+    joints hollow red), rendered directly from the simulation: ``out_dir/<sequence>.jpg``."""
     from .preview import draw_skeletons
     import cv2
 
@@ -340,8 +340,8 @@ def suite_pictures(out_dir, name: str = "paper", motion_dir=None) -> list[Path]:
         positions[~sim.present[frame]] = np.nan
         image = draw_skeletons(truth.depth_m[camera.name], camera, positions, truth.joints_visible[0, :, :15],
                                f"{scenario.name}  t = {frame / scenario.fps:.0f} s")
-        path = out_dir / f"{scenario.name}.png"
-        cv2.imwrite(str(path), image)
+        path = out_dir / f"{scenario.name}.jpg"
+        cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, 85])
         written.append(path)
     return written
 
