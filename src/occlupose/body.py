@@ -1,0 +1,474 @@
+"""Stage 3's body model (paper III-C, Fig. 6): 10 truncated cones on a 25-DOF kinematic tree.
+
+**Frames.** World: metres, z up. The torso frame has x forward, y to the person's left, z up the
+spine; at zero angles every part frame equals the torso frame, the head points along +z and every
+limb hangs along -z. ``R_torso = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (intrinsic z-y'-x'', i.e. yaw
+about world z first): positive pitch leans forward, positive roll leans to the person's right.
+
+**Joints** (the 15 of :data:`occlupose.joints.JOINT_NAMES`, defined as in
+:mod:`occlupose.sim.skeleton` so the evaluation is fair): the root is the pelvis (mid hip joint
+centres); ``neck = pelvis + torso_length * z_torso`` (base of the neck); ``torso`` the midpoint of
+neck and pelvis; shoulders ``neck +- shoulder_half_width * y_torso``; hips ``pelvis +-
+hip_half_width * y_torso``; ``hand`` = wrist, ``foot`` = ankle; ``head`` is the head centre, the
+middle of the head cone, which starts ``neck_length_m`` above the neck along the head axis.
+
+**Limb angles** (side ``s = +1`` left, ``-1`` right, so both sides share limits):
+``R_upper = R_torso @ Ry(-flexion) @ Rx(s * abduction) @ Rz(-s * rotation)`` for shoulders and
+hips (flexion swings the limb forward, abduction away from the body, positive rotation is internal
+rotation about the limb's axis); the elbow adds ``Ry(-flexion)`` (forearm forward/up with the arm
+hanging), the knee ``Ry(+flexion)`` (shin backward). The head is ``R_torso @ Rz(yaw) @ Ry(pitch)
+@ Rx(roll)`` (positive pitch nods forward).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ._jit import njit_parallel, njit_serial, prange
+from .joints import JOINT_NAMES
+
+__all__ = ["N_DOF", "DOF_NAMES", "DOF_INDEX", "DOF_LIMITS", "PERIODIC_DOFS", "N_PARTS", "PART_NAMES", "PART_PARENT",
+           "PART_DOFS", "PARTITION_DOFS", "PARTITION_PARTS", "DEFAULT_SPHERES_PER_PART", "SHOULDER_BREADTH_FRACTION",
+           "WIDTH_SCALE_RANGE", "Cone", "BodyShape", "BodyPose",
+           "clip_to_limits", "neutral_pose", "forward_kinematics", "part_spheres", "pose_from_joints"]
+
+_D = math.pi / 180.0
+#: The state layout, one name per DOF (angles in radians, translation in world metres).
+DOF_NAMES: tuple[str, ...] = (
+    "root_x", "root_y", "root_z", "torso_yaw", "torso_pitch", "torso_roll",
+    "head_yaw", "head_pitch", "head_roll",
+    "left_shoulder_flexion", "left_shoulder_abduction", "left_shoulder_rotation", "left_elbow_flexion",
+    "right_shoulder_flexion", "right_shoulder_abduction", "right_shoulder_rotation", "right_elbow_flexion",
+    "left_hip_flexion", "left_hip_abduction", "left_hip_rotation", "left_knee_flexion",
+    "right_hip_flexion", "right_hip_abduction", "right_hip_rotation", "right_knee_flexion",
+)
+N_DOF = len(DOF_NAMES)
+DOF_INDEX: dict[str, int] = {name: i for i, name in enumerate(DOF_NAMES)}
+_ARM = [(-60, 180), (-30, 180), (-90, 90), (0, 150)]  # shoulder flexion, abduction, rotation; elbow
+_LEG = [(-30, 140), (-30, 70), (-45, 45), (0, 150)]  # hip flexion, abduction, rotation; knee
+#: ``(25, 2)`` lower and upper limit per DOF (radians; root translation +-100 m). Torso yaw is
+#: periodic: :func:`clip_to_limits` wraps it into ``[-pi, pi)`` instead of clipping.
+DOF_LIMITS = np.array([(-100.0, 100.0)] * 3 + [(-math.pi, math.pi)]
+                      + [(lo * _D, hi * _D) for lo, hi in [(-30, 120), (-45, 45), (-70, 70), (-50, 60), (-40, 40)]
+                         + _ARM + _ARM + _LEG + _LEG])
+DOF_LIMITS.flags.writeable = False
+PERIODIC_DOFS: tuple[int, ...] = (3,)
+
+#: The 10 parts in kinematic order, with their parent part (-1 for the root).
+PART_NAMES: tuple[str, ...] = ("torso", "head", "left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm",
+                               "left_thigh", "left_shin", "right_thigh", "right_shin")
+N_PARTS = len(PART_NAMES)
+PART_PARENT: tuple[int, ...] = (-1, 0, 0, 2, 0, 4, 0, 6, 0, 8)
+#: The DOFs of the joint that moves each part relative to its parent (the root's include translation).
+PART_DOFS: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4, 5), (6, 7, 8), (9, 10, 11), (12,), (13, 14, 15), (16,),
+                                          (17, 18, 19), (20,), (21, 22, 23), (24,))
+#: Partitions for partitioned sampling, in kinematic order: name -> DOF indices / part indices.
+PARTITION_PARTS: dict[str, tuple[int, ...]] = {"torso": (0,), "head": (1,), "left_arm": (2, 3), "right_arm": (4, 5),
+                                               "left_leg": (6, 7), "right_leg": (8, 9)}
+PARTITION_DOFS: dict[str, tuple[int, ...]] = {name: tuple(d for p in parts for d in PART_DOFS[p])
+                                              for name, parts in PARTITION_PARTS.items()}
+#: Spheres per part of the visibility test (paper III-D's ``n``; the paper does not give it).
+DEFAULT_SPHERES_PER_PART = 5
+
+_REF_HEIGHT = 1.75
+#: Drillis & Contini fractions of the height, as in ``BodyDimensions.bone_lengths()``.
+_FRACTIONS = dict(torso=0.288, head_centre=0.118, head=0.130, upper_arm=0.186, forearm=0.146, thigh=0.245,
+                  shin=0.246, shoulder=0.116, hip=0.055, ankle=0.039)
+#: Shoulder breadth (Drillis & Contini) as a fraction of the height: the reference for ``width_m``.
+SHOULDER_BREADTH_FRACTION = 0.259
+#: ``width_m / (SHOULDER_BREADTH_FRACTION * height_m)`` is clipped into this range.
+WIDTH_SCALE_RANGE = (0.7, 1.5)
+#: Radii (proximal, distal) in metres for a 1.75 m person of average build.
+_RADII = dict(torso=(0.13, 0.14), head=(0.075, 0.09), upper_arm=(0.05, 0.04), forearm=(0.04, 0.03),
+              thigh=(0.085, 0.055), shin=(0.055, 0.04))
+
+
+@dataclass(frozen=True)
+class Cone:
+    """A truncated cone along a part's axis: ``length_m`` and the radius at each end (metres).
+    Proximal is the end nearer the root: the pelvis for the torso, the chin for the head (its
+    paper "bottom"), the shoulder, elbow, hip or knee for the limbs (their "top")."""
+
+    length_m: float
+    proximal_radius_m: float
+    distal_radius_m: float
+
+    def __post_init__(self):
+        for name in ("length_m", "proximal_radius_m", "distal_radius_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"Expected a positive finite {name} in metres, got {value!r}")
+
+
+def _cones(height_m: float, scale: float) -> dict[str, Cone]:
+    f, s = _FRACTIONS, height_m / _REF_HEIGHT * scale
+    return {k: Cone(f[k] * height_m, r0 * s, r1 * s) for k, (r0, r1) in _RADII.items()}
+
+
+_DEFAULT = _cones(_REF_HEIGHT, 1.0)
+
+
+@dataclass(frozen=True)
+class BodyShape:
+    """Part geometry (paper III-C: each part a cylinder given by its top and bottom radius and its
+    length). Left and right limbs share a cone. Defaults: a 1.75 m person of average build, lengths
+    from Drillis & Contini's fractions of the height (see :meth:`from_dimensions`)."""
+
+    torso: Cone = _DEFAULT["torso"]
+    head: Cone = _DEFAULT["head"]
+    upper_arm: Cone = _DEFAULT["upper_arm"]
+    forearm: Cone = _DEFAULT["forearm"]
+    thigh: Cone = _DEFAULT["thigh"]
+    shin: Cone = _DEFAULT["shin"]
+    #: neck joint to the base of the head cone, along the head axis
+    neck_length_m: float = (_FRACTIONS["head_centre"] - _FRACTIONS["head"] / 2) * _REF_HEIGHT
+    #: lateral offset of each shoulder from the torso axis, at the neck
+    shoulder_half_width_m: float = _FRACTIONS["shoulder"] * _REF_HEIGHT
+    #: lateral offset of each hip joint centre from the torso axis, at the pelvis
+    hip_half_width_m: float = _FRACTIONS["hip"] * _REF_HEIGHT
+    #: ankle above the floor when standing
+    ankle_height_m: float = _FRACTIONS["ankle"] * _REF_HEIGHT
+
+    def __post_init__(self):
+        for name in ("torso", "head", "upper_arm", "forearm", "thigh", "shin"):
+            if not isinstance(getattr(self, name), Cone):
+                raise ValueError(f"Expected a Cone for {name}, got {getattr(self, name)!r}")
+        for name in ("neck_length_m", "shoulder_half_width_m", "hip_half_width_m", "ankle_height_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"Expected a non-negative finite {name} in metres, got {value!r}")
+
+    @classmethod
+    def from_dimensions(cls, height_m: float, width_m: float | None = None) -> "BodyShape":
+        """The body of a person ``height_m`` tall (1.0 to 2.3 m). Lengths are Drillis & Contini
+        fractions of the height; radii scale with the height and, when ``width_m`` (shoulder breadth,
+        e.g. a label's width) is given, with ``width_m / (0.259 height_m)`` clipped into
+        :data:`WIDTH_SCALE_RANGE`, which also scales the shoulder and hip offsets."""
+        if not (np.isfinite(height_m) and 1.0 <= height_m <= 2.3):
+            raise ValueError(f"Expected height_m between 1.0 and 2.3 metres, got {height_m!r}")
+        scale = 1.0
+        if width_m is not None:
+            if not (np.isfinite(width_m) and width_m > 0):
+                raise ValueError(f"Expected a positive finite width_m in metres or None, got {width_m!r}")
+            scale = float(np.clip(width_m / (SHOULDER_BREADTH_FRACTION * height_m), *WIDTH_SCALE_RANGE))
+        f = _FRACTIONS
+        return cls(**_cones(height_m, scale), neck_length_m=(f["head_centre"] - f["head"] / 2) * height_m,
+                   shoulder_half_width_m=f["shoulder"] * height_m * scale, hip_half_width_m=f["hip"] * height_m * scale,
+                   ankle_height_m=f["ankle"] * height_m)
+
+    def part_cones(self) -> tuple[Cone, ...]:
+        """The cone of each part, in :data:`PART_NAMES` order."""
+        c = self
+        return (c.torso, c.head, c.upper_arm, c.forearm, c.upper_arm, c.forearm, c.thigh, c.shin, c.thigh, c.shin)
+
+    def radii(self) -> np.ndarray:
+        """``(10, 2)`` radius at the proximal and distal end of each part's axis, metres."""
+        return np.array([(c.proximal_radius_m, c.distal_radius_m) for c in self.part_cones()])
+
+    def lengths(self) -> np.ndarray:
+        """``(10,)`` axis length of each part, metres."""
+        return np.array([c.length_m for c in self.part_cones()])
+
+    @property
+    def standing_pelvis_height_m(self) -> float:
+        """Root height of :func:`neutral_pose` with the ankles ``ankle_height_m`` above the floor."""
+        return self.ankle_height_m + self.thigh.length_m + self.shin.length_m
+
+    def _geometry(self) -> np.ndarray:
+        """The kernel's geometry vector (see :func:`_fk_kernel`)."""
+        return np.array([self.torso.length_m, self.neck_length_m, self.head.length_m, self.upper_arm.length_m,
+                         self.forearm.length_m, self.thigh.length_m, self.shin.length_m, self.shoulder_half_width_m,
+                         self.hip_half_width_m])
+
+
+@dataclass(frozen=True, eq=False)
+class BodyPose:
+    """Forward kinematics of N poses: ``segments (N, 10, 2, 3)`` each part's axis from its proximal
+    to its distal end and ``joints (N, 15, 3)`` in :data:`~occlupose.joints.JOINT_NAMES` order,
+    world metres."""
+
+    segments: np.ndarray
+    joints: np.ndarray
+
+
+def _check_poses(poses, what: str = "poses") -> np.ndarray:
+    array = np.asarray(poses, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] != N_DOF:
+        hint = f" (one pose: pass {what}[None])" if array.shape == (N_DOF,) else ""
+        raise ValueError(f"Expected {what} with shape (N, {N_DOF}), got {array.shape}{hint}")
+    if not np.isfinite(array).all():
+        raise ValueError(f"Expected finite {what}, got non-finite values in rows {np.unique(np.argwhere(~np.isfinite(array))[:, 0])[:5].tolist()}")
+    return np.ascontiguousarray(array)
+
+
+def clip_to_limits(poses: np.ndarray) -> np.ndarray:
+    """``poses (..., 25)`` clipped into :data:`DOF_LIMITS`, torso yaw wrapped into ``[-pi, pi)``. A new array."""
+    array = np.array(poses, dtype=np.float64)
+    if array.ndim < 1 or array.shape[-1] != N_DOF:
+        raise ValueError(f"Expected poses with shape (..., {N_DOF}), got {array.shape}")
+    out = np.clip(array, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1])
+    for i in PERIODIC_DOFS:
+        out[..., i] = (array[..., i] + math.pi) % (2 * math.pi) - math.pi
+    return out
+
+
+def neutral_pose(root_xyz=(0.0, 0.0, BodyShape().standing_pelvis_height_m), yaw: float = 0.0) -> np.ndarray:
+    """``(25,)`` standing upright, arms hanging, facing ``yaw`` (rad from world +x), pelvis at ``root_xyz`` (m)."""
+    root = np.asarray(root_xyz, dtype=np.float64)
+    if root.shape != (3,) or not np.isfinite(root).all() or not np.isfinite(yaw):
+        raise ValueError(f"Expected root_xyz as 3 finite metres and a finite yaw, got {root_xyz!r} and {yaw!r}")
+    pose = np.zeros(N_DOF)
+    pose[:3] = root
+    pose[3] = yaw
+    return clip_to_limits(pose)
+
+
+@njit_serial
+def _turn(r, axis, angle):
+    """In place ``r = r @ R_axis(angle)`` for a 3x3 rotation ``r`` (axis 0, 1, 2 = x, y, z)."""
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    for row in range(3):
+        a, b = r[row, i], r[row, j]
+        r[row, i] = a * c + b * s
+        r[row, j] = b * c - a * s
+
+
+@njit_serial
+def _put(out, origin, r, column, length):
+    """``out = origin + length * r[:, column]``."""
+    for k in range(3):
+        out[k] = origin[k] + length * r[k, column]
+
+
+@njit_serial
+def _eye(r):
+    for i in range(3):
+        for j in range(3):
+            r[i, j] = 1.0 if i == j else 0.0
+
+
+@njit_serial
+def _fk_one(p, geom, rt, r, seg, jo):
+    """One pose ``p (25,)`` into ``seg (10, 2, 3)`` and ``jo (15, 3)``; ``rt``, ``r`` are 3x3 scratch.
+    geom: torso, neck, head, upper arm, forearm, thigh, shin lengths, shoulder and hip half widths."""
+    _eye(rt)
+    _turn(rt, 2, p[3])
+    _turn(rt, 1, p[4])
+    _turn(rt, 0, p[5])
+    for k in range(3):
+        seg[0, 0, k] = p[k]
+    pelvis = seg[0, 0]
+    _put(seg[0, 1], pelvis, rt, 2, geom[0])
+    neck = seg[0, 1]
+    for k in range(3):
+        jo[1, k] = neck[k]
+        jo[2, k] = 0.5 * (pelvis[k] + neck[k])
+    r[:] = rt
+    _turn(r, 2, p[6])
+    _turn(r, 1, p[7])
+    _turn(r, 0, p[8])
+    _put(seg[1, 0], neck, r, 2, geom[1])
+    _put(seg[1, 1], neck, r, 2, geom[1] + geom[2])
+    _put(jo[0], neck, r, 2, geom[1] + 0.5 * geom[2])
+    for limb in range(4):  # left arm, right arm, left leg, right leg
+        s = 1.0 if limb % 2 == 0 else -1.0
+        leg = limb >= 2
+        d, part, j = 9 + 4 * limb, 2 + 2 * limb, 3 + 3 * limb
+        if leg:
+            _put(jo[j], pelvis, rt, 1, s * geom[8])
+        else:
+            _put(jo[j], neck, rt, 1, s * geom[7])
+        r[:] = rt
+        _turn(r, 1, -p[d])
+        _turn(r, 0, s * p[d + 1])
+        _turn(r, 2, -s * p[d + 2])
+        _put(jo[j + 1], jo[j], r, 2, -geom[5 if leg else 3])
+        _turn(r, 1, p[d + 3] if leg else -p[d + 3])
+        _put(jo[j + 2], jo[j + 1], r, 2, -geom[6 if leg else 4])
+        for k in range(3):
+            seg[part, 0, k] = jo[j, k]
+            seg[part, 1, k] = jo[j + 1, k]
+            seg[part + 1, 0, k] = jo[j + 1, k]
+            seg[part + 1, 1, k] = jo[j + 2, k]
+
+
+@njit_parallel
+def _fk_kernel(poses, geom, segments, joints):
+    for n in prange(poses.shape[0]):
+        scratch = np.empty((2, 3, 3))
+        _fk_one(poses[n], geom, scratch[0], scratch[1], segments[n], joints[n])
+
+
+@njit_serial
+def _fk_kernel_serial(poses, geom, segments, joints):
+    scratch = np.empty((2, 3, 3))
+    for n in range(poses.shape[0]):
+        _fk_one(poses[n], geom, scratch[0], scratch[1], segments[n], joints[n])
+
+
+#: Below this many poses the serial kernel runs (thread start-up costs more than it saves).
+_PARALLEL_MIN_POSES = 512
+
+
+def forward_kinematics(poses: np.ndarray, shape: BodyShape = BodyShape()) -> BodyPose:
+    """Part axes and joints of ``poses (N, 25)`` (layout :data:`DOF_NAMES`) for a body ``shape``.
+
+    Returns :class:`BodyPose` with ``segments (N, 10, 2, 3)`` and ``joints (N, 15, 3)``, world
+    metres. Together with ``shape.radii()`` the segments define the cones the renderer draws.
+    """
+    poses = _check_poses(poses)
+    n = poses.shape[0]
+    segments = np.empty((n, N_PARTS, 2, 3))
+    joints = np.empty((n, len(JOINT_NAMES), 3))
+    kernel = _fk_kernel if n >= _PARALLEL_MIN_POSES else _fk_kernel_serial
+    kernel(poses, shape._geometry(), segments, joints)
+    return BodyPose(segments, joints)
+
+
+def part_spheres(segments: np.ndarray, radii: np.ndarray, n: int = DEFAULT_SPHERES_PER_PART) -> np.ndarray:
+    """Each part as ``n`` spheres along its axis (paper III-D, Fig. 6b): ``(N, 10, n, 4)`` centres
+    (world metres) and radii. Sphere ``k`` sits at fraction ``(k + 0.5) / n`` of the axis, the middle
+    of the ``k``-th of ``n`` equal slices, with the cone's radius there.
+
+    segments : (N, 10, 2, 3) from :func:`forward_kinematics`; radii : (10, 2) from ``BodyShape.radii()``.
+    """
+    seg = np.asarray(segments, dtype=np.float64)
+    rad = np.asarray(radii, dtype=np.float64)
+    if seg.ndim != 4 or seg.shape[1:] != (N_PARTS, 2, 3):
+        raise ValueError(f"Expected segments with shape (N, {N_PARTS}, 2, 3), got {seg.shape}")
+    if rad.shape != (N_PARTS, 2) or not (rad >= 0).all():
+        raise ValueError(f"Expected non-negative radii with shape ({N_PARTS}, 2), got shape {rad.shape}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"Expected a positive integer number of spheres per part, got {n!r}")
+    t = (np.arange(n) + 0.5) / n
+    centres = seg[:, :, None, 0] + t[:, None] * (seg[:, :, None, 1] - seg[:, :, None, 0])
+    sphere_radii = rad[:, None, 0] + t * (rad[:, None, 1] - rad[:, None, 0])
+    return np.concatenate([centres, np.broadcast_to(sphere_radii[None, :, :, None], centres.shape[:3] + (1,))], axis=-1)
+
+
+# ---- inverse: joints -> pose -------------------------------------------------------------------
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    r = np.eye(3)
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(v)
+    return v / norm if norm > 1e-12 else np.array([0.0, 0.0, -1.0])
+
+
+def _violation(values, dofs) -> float:
+    lo, hi = DOF_LIMITS[list(dofs), 0], DOF_LIMITS[list(dofs), 1]
+    return float(np.sum(np.maximum(lo - values, 0) + np.maximum(values - hi, 0)))
+
+
+def _fit_torso(joints: np.ndarray, shape: BodyShape) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid (Kabsch) fit of the torso's 6 joints; returns the pelvis (3,) and ``R_torso (3, 3)``."""
+    idx = [JOINT_NAMES.index(n) for n in ("left_hip", "right_hip", "neck", "torso", "left_shoulder", "right_shoulder")]
+    length, ws, wh = shape.torso.length_m, shape.shoulder_half_width_m, shape.hip_half_width_m
+    local = np.array([(0, wh, 0), (0, -wh, 0), (0, 0, length), (0, 0, length / 2), (0, ws, length), (0, -ws, length)])
+    seen = joints[idx]
+    lc, sc = local.mean(axis=0), seen.mean(axis=0)
+    u, _, vt = np.linalg.svd((seen - sc).T @ (local - lc))
+    r = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    return sc - r @ lc, r
+
+
+def _limb_angles(r_parent, root, upper_m: float, middle, end, side: float, leg: bool, dofs) -> np.ndarray:
+    """(flexion, abduction, rotation, bend) of one limb from the observed ``middle`` (elbow, knee)
+    and ``end`` (wrist, ankle) joints; of the two Euler branches, the one nearer the limits."""
+    d = r_parent.T @ _unit(middle - root)
+    a0 = side * math.asin(np.clip(d[1], -1.0, 1.0))
+    f0 = math.atan2(d[0], -d[2])
+    best = None
+    for f, a in ((f0, a0), ((f0 + 2 * math.pi) % (2 * math.pi) - math.pi, math.pi - a0)):
+        r = r_parent @ _rot(1, -f) @ _rot(0, side * a)
+        c = r.T @ _unit(end - (root - upper_m * r[:, 2]))
+        bend = math.acos(np.clip(-c[2], -1.0, 1.0))
+        cx, cy = (-c[0], c[1]) if leg else (c[0], -c[1])
+        twist = side * math.atan2(cy, cx) if math.hypot(cx, cy) > 1e-9 else 0.0
+        angles = np.array([f, a, twist, bend])
+        cost = _violation(angles, dofs)
+        if best is None or cost < best[0] - 1e-12:
+            best = (cost, angles)
+    return best[1]
+
+
+def _head_angles(r_torso, neck, head) -> np.ndarray:
+    """(yaw, pitch, roll): only the head axis is seen, so pick the smallest angles within limits."""
+    d = r_torso.T @ _unit(head - neck)
+    yaw = np.concatenate([np.linspace(DOF_LIMITS[6, 0], DOF_LIMITS[6, 1], 141), [0.0]])
+    dx, dy = np.cos(yaw) * d[0] + np.sin(yaw) * d[1], -np.sin(yaw) * d[0] + np.cos(yaw) * d[1]
+    roll, pitch = -np.arcsin(np.clip(dy, -1, 1)), np.arctan2(dx, d[2])
+    angles = np.stack([yaw, pitch, roll], axis=1)
+    lo, hi = DOF_LIMITS[6:9, 0], DOF_LIMITS[6:9, 1]
+    cost = 1e3 * np.sum(np.maximum(lo - angles, 0) + np.maximum(angles - hi, 0), axis=1) + np.sum(angles**2, axis=1)
+    return angles[np.argmin(cost)]
+
+
+def _torso_angles(rt: np.ndarray) -> np.ndarray:
+    """(yaw, pitch, roll) of ``R_torso``; of the two Euler branches, the one nearer the limits."""
+    pitch = math.asin(np.clip(-rt[2, 0], -1.0, 1.0))
+    yaw, roll = math.atan2(rt[1, 0], rt[0, 0]), math.atan2(rt[2, 1], rt[2, 2])
+    wrap = lambda a: (a + math.pi) % (2 * math.pi) - math.pi
+    candidates = [np.array([yaw, pitch, roll]), np.array([wrap(yaw + math.pi), math.pi - pitch, wrap(roll + math.pi)])]
+    return min(candidates, key=lambda c: _violation(c[1:], (4, 5)))
+
+
+def _analytic_pose(joints: np.ndarray, shape: BodyShape) -> np.ndarray:
+    pelvis, rt = _fit_torso(joints, shape)
+    pose = np.zeros(N_DOF)
+    pose[:3] = pelvis
+    pose[3:6] = _torso_angles(rt)
+    neck = pelvis + shape.torso.length_m * rt[:, 2]
+    pose[6:9] = _head_angles(rt, neck, joints[0])
+    for side_index in range(4):
+        side, leg = (1.0 if side_index % 2 == 0 else -1.0), side_index >= 2
+        j = 3 + 3 * side_index
+        width = shape.hip_half_width_m if leg else shape.shoulder_half_width_m
+        root = (pelvis if leg else neck) + side * width * rt[:, 1]
+        dofs = range(9 + 4 * side_index, 13 + 4 * side_index)
+        upper = (shape.thigh if leg else shape.upper_arm).length_m
+        pose[list(dofs)] = _limb_angles(rt, root, upper, joints[j + 1], joints[j + 2], side, leg, dofs)
+    return clip_to_limits(pose)
+
+
+def pose_from_joints(joints: np.ndarray, shape: BodyShape = BodyShape(), refine: bool = True) -> np.ndarray:
+    """An approximate inverse of :func:`forward_kinematics`: ``joints (15, 3)`` -> ``pose (25,)``.
+
+    The torso (root and rotation) is a rigid least-squares fit of hips, neck, torso and shoulders;
+    each limb's angles follow from its joint directions, the head's from its axis (its twist is not
+    observable and is kept small). With ``refine`` a bounded least-squares fit of all 25 DOFs to the
+    15 joints follows. Unobservable angles (head yaw beyond what the axis needs, limb rotation of a
+    straight limb) stay near 0. The result is within :data:`DOF_LIMITS`.
+    """
+    seen = np.asarray(joints, dtype=np.float64)
+    if seen.shape != (len(JOINT_NAMES), 3) or not np.isfinite(seen).all():
+        raise ValueError(f"Expected finite joints with shape ({len(JOINT_NAMES)}, 3), got shape {seen.shape}")
+    pose = _analytic_pose(seen, shape)
+    if not refine:
+        return pose
+    lower, upper = DOF_LIMITS[:, 0].copy(), DOF_LIMITS[:, 1].copy()
+    lower[3], upper[3] = pose[3] - math.pi, pose[3] + math.pi
+    x0 = np.clip(pose, lower, upper)
+    steps = 1e-6 * np.eye(N_DOF)
+
+    def residual(x):
+        return (forward_kinematics(x[None], shape).joints[0] - seen).ravel()
+
+    def jacobian(x):
+        j = forward_kinematics(np.vstack([x, x + steps]), shape).joints.reshape(N_DOF + 1, -1)
+        return ((j[1:] - j[0]) / 1e-6).T
+
+    fit = least_squares(residual, x0, jac=jacobian, bounds=(lower, upper), xtol=1e-10, ftol=1e-10)
+    best = fit.x if fit.cost <= 0.5 * np.sum(residual(x0) ** 2) else x0
+    return clip_to_limits(best)
