@@ -10,16 +10,18 @@ from occlupose.grid import EMPTY, HIDDEN, MOVING, STATIC, UNKNOWN, VISIBLE
 
 def observation(eps, d, obs, res):
     """f(epsilon) and visibility codes, written as the documented piecewise function."""
-    band = obs.band_cells * res + obs.noise_sigmas * (obs.noise_a_m + obs.noise_b_per_m * (d - obs.noise_z0_m) ** 2)
-    ramp = max(obs.ramp_cells * res, 1e-6)
+    sigma = obs.noise_a_m + obs.noise_b_per_m * (d - obs.noise_z0_m) ** 2
+    step = obs.quantisation_per_m * d * d
+    band = obs.band_cells * res + obs.noise_sigmas * sigma + 0.5 * step
+    ramp = max(obs.ramp_cells * res, 1e-6) + obs.ramp_sigmas * sigma + step
     f = np.full(eps.shape, obs.f_unknown)
     code = np.full(eps.shape, UNKNOWN, dtype=np.uint8)
     front = eps > band
-    f[front] = np.interp(eps[front] - band[front], [0, ramp], [obs.f_occupied, obs.f_free]) if front.any() else 0
+    f[front] = obs.f_occupied + (obs.f_free - obs.f_occupied) * np.clip((eps[front] - band[front]) / ramp[front], 0, 1)
     on = np.abs(eps) <= band
     f[on] = obs.f_occupied
     behind = eps < -band
-    f[behind] = np.interp(-eps[behind] - band[behind], [0, ramp], [obs.f_occupied, obs.f_unknown]) if behind.any() else 0
+    f[behind] = obs.f_occupied + (obs.f_unknown - obs.f_occupied) * np.clip((-eps[behind] - band[behind]) / ramp[behind], 0, 1)
     code[front | on] = VISIBLE
     code[behind] = HIDDEN
     return f, code

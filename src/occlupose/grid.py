@@ -139,6 +139,8 @@ class ObservationParams:
     noise_a_m: float = 0.0012
     noise_b_per_m: float = 0.0019
     noise_z0_m: float = 0.4
+    ramp_sigmas: float = 3.0
+    quantisation_per_m: float = 2.85e-3
 
     def __post_init__(self):
         for name in ("f_occupied", "f_free", "f_unknown"):
@@ -150,16 +152,17 @@ class ObservationParams:
                 "Expected f_free < f_unknown < f_occupied, got "
                 f"{self.f_free}, {self.f_unknown}, {self.f_occupied}"
             )
-        for name in ("band_cells", "ramp_cells", "noise_sigmas", "noise_a_m", "noise_b_per_m", "noise_z0_m"):
+        for name in ("band_cells", "ramp_cells", "noise_sigmas", "noise_a_m", "noise_b_per_m", "noise_z0_m", "ramp_sigmas",
+                     "quantisation_per_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Expected {name} >= 0, got {getattr(self, name)!r}")
 
     def as_array(self, resolution_m: float) -> np.ndarray:
-        """Packed for the kernel: f_occ, f_free, f_unk, band (m), ramp (m), sigmas, a, b, z0."""
+        """Packed for the kernel: f_occ, f_free, f_unk, band (m), ramp (m), sigmas, a, b, z0, ramp sigmas, quantisation."""
         return np.array(
             [self.f_occupied, self.f_free, self.f_unknown, self.band_cells * resolution_m,
              max(self.ramp_cells * resolution_m, 1e-6), self.noise_sigmas, self.noise_a_m,
-             self.noise_b_per_m, self.noise_z0_m],
+             self.noise_b_per_m, self.noise_z0_m, self.ramp_sigmas, self.quantisation_per_m],
             dtype=np.float64,
         )
 
@@ -216,7 +219,7 @@ def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, tra
         for k in range(16, 21):
             if cams[c, k] != 0.0:
                 distorted[c] = True
-    inv_ramp = 1.0 / ramp
+    ramp_sig, quant = obs[9], obs[10]
     for ix in prange(nx):
         count, ymin, ymax, zmin, zmax = 0, ny, -1, nz, -1
         wx = origin[0] + (ix + 0.5) * res
@@ -256,16 +259,20 @@ def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, tra
                             d = depths[c, int(v), int(u)]
                             if d > 0.0:
                                 eps = d - z
-                                tau = band + n_sig * (na + nb * (d - nz0) * (d - nz0))
+                                sigma = na + nb * (d - nz0) * (d - nz0)
+                                step = quant * d * d
+                                tau = band + n_sig * sigma + 0.5 * step
+                                ramp_d = ramp + ramp_sig * sigma + step
+                                inv_ramp = 1.0 / ramp_d
                                 if eps > tau:
                                     code = VISIBLE
-                                    f = f_free if eps >= tau + ramp else f_occ + (f_free - f_occ) * (eps - tau) * inv_ramp
+                                    f = f_free if eps >= tau + ramp_d else f_occ + (f_free - f_occ) * (eps - tau) * inv_ramp
                                 elif eps >= -tau:
                                     code = VISIBLE
                                     f = f_occ
                                 else:
                                     code = HIDDEN
-                                    f = f_unk if eps <= -tau - ramp else f_occ + (f_unk - f_occ) * (-eps - tau) * inv_ramp
+                                    f = f_unk if eps <= -tau - ramp_d else f_occ + (f_unk - f_occ) * (-eps - tau) * inv_ramp
                     vis_cam[c, ix, iy, iz] = code
                     any_visible = any_visible or code == VISIBLE
                     any_hidden = any_hidden or code == HIDDEN
