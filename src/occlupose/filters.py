@@ -340,6 +340,12 @@ class ParticleFilter:
         x = mean + spread * rng.standard_normal((self.settings.n_particles, self.model.dim))
         self._particles = _frozen(np.clip(x, self.model.lower, self.model.upper))
 
+    def translate(self, dofs, delta) -> None:
+        """Move every particle by ``delta`` on ``dofs`` (e.g. the root following its label)."""
+        x = self.particles.copy()
+        x[:, list(dofs)] += np.asarray(delta, dtype=np.float64)
+        self._particles = _frozen(np.clip(x, self.model.lower, self.model.upper))
+
     def step(self, log_weight: LogWeight, rng: np.random.Generator, active=None, widen=None) -> FilterEstimate:
         """One frame. active : (k,) DOF indices estimated (None: all; see :meth:`StateModel.dofs`);
         widen : (dim,) factors > 0 on the diffusion standard deviation of this frame (None: 1)."""

@@ -383,6 +383,38 @@ class OccupancyGrid:
             images.append(image)
         return images
 
+    def hold_moving(self, centres_m: np.ndarray, radii_m: np.ndarray) -> int:
+        """Stage 3 -> stage 1 feedback: occupied cells inside the given spheres stay MOVING.
+
+        A person the tracker explains (its body's spheres, ``centres_m : (K, 3)``, ``radii_m : (K,)``)
+        would otherwise turn static after psi's ~2.5 s of keeping still. For each occupied cell
+        (p(O) + p(M) > p(E)) inside a sphere the static mass moves to M. Returns the cells changed.
+        """
+        centres = np.asarray(centres_m, dtype=np.float64).reshape(-1, 3)
+        radii = np.asarray(radii_m, dtype=np.float64).reshape(-1)
+        res, shape = self.box.resolution_m, np.array(self.box.shape)
+        cells = []
+        for centre, radius in zip(centres, radii):
+            reach = radius + 0.5 * res
+            lo = np.maximum(np.floor((centre - reach - self.box.min_m) / res).astype(int), 0)
+            hi = np.minimum(np.floor((centre + reach - self.box.min_m) / res).astype(int) + 1, shape)
+            if np.any(hi <= lo):
+                continue
+            grid = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), axis=-1).reshape(-1, 3)
+            near = np.linalg.norm(self.box.cell_centres(grid) - centre, axis=1) <= reach
+            cells.append(grid[near])
+        if not cells:
+            return 0
+        cells = np.unique(np.concatenate(cells), axis=0)
+        q = self._q[cells[:, 0], cells[:, 1], cells[:, 2]]
+        occupied = q[:, STATIC] + q[:, MOVING] > q[:, EMPTY]
+        cells, q = cells[occupied], q[occupied]
+        q[:, MOVING] += q[:, STATIC] - self.config.floor
+        q[:, STATIC] = self.config.floor
+        self._q[cells[:, 0], cells[:, 1], cells[:, 2]] = q
+        self._state[cells[:, 0], cells[:, 1], cells[:, 2]] = MOVING
+        return len(cells)
+
     @property
     def posterior(self) -> np.ndarray:
         """``(nx, ny, nz, 3)`` float32 read-only view of ``p(O), p(M), p(E)`` per cell."""

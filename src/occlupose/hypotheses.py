@@ -72,11 +72,15 @@ class LikelihoodParams:
     f_mismatch : f on pixels in exactly one of the two silhouettes (the paper's "D", i.e. 1 after
         normalising by D: the same as a clipped f1). Each such pixel adds ``f_mismatch**2`` to sigma.
     subsample : pixel stride of the sampled grid (1 = every pixel).
+    soft_silhouette : our extension (off = the paper): a rendered pixel outside the label's mask whose
+        measured depth lies within D of the rendered surface scores f1 instead of the mismatch
+        penalty, so a label that lost the cells of a still body part does not push the body away.
     """
 
     D_m: float = 0.10
     f_mismatch: float = 1.0
     subsample: int = 4
+    soft_silhouette: bool = False
 
     def __post_init__(self):
         for name in ("D_m", "f_mismatch"):
@@ -279,12 +283,15 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
 
 
 @njit_serial
-def _score(zbuf, row0, col0, depth, silhouette, inv_d, mismatch):
+def _score(zbuf, row0, col0, depth, silhouette, inv_d, mismatch, soft):
     """Sum of f^2 over the box; ``mismatch`` = f_mismatch^2."""
     total = 0.0
     for j in range(zbuf.shape[0]):
         for i in range(zbuf.shape[1]):
             observed = silhouette[j + row0, i + col0]
+            if zbuf[j, i] < _HIT and not observed and soft:
+                d = depth[j + row0, i + col0]
+                observed = d > 0.0 and abs(zbuf[j, i] - d) * inv_d < 1.0
             if zbuf[j, i] < _HIT:
                 if observed:
                     f = min(abs(zbuf[j, i] - depth[j + row0, i + col0]) * inv_d, 1.0)
@@ -297,7 +304,7 @@ def _score(zbuf, row0, col0, depth, silhouette, inv_d, mismatch):
 
 
 @njit_parallel
-def _sigma_kernel(segs, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, out):
+def _sigma_kernel(segs, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft, out):
     """sigma of each hypothesis ``segs : (N, P, 2, 3)`` (camera frame) into ``out : (N,)``."""
     n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
@@ -314,7 +321,7 @@ def _sigma_kernel(segs, radii, active, rays, x_bounds, y_bounds, depth, silhouet
                     box[2], box[3] = min(box[2], rects[p, 2]), max(box[3], rects[p, 3])
         zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
         _zbuffer(table, rects, rays, box[0], box[2], zbuf)
-        out[n] = _score(zbuf, box[0], box[2], depth, silhouette, inv_d, mismatch)
+        out[n] = _score(zbuf, box[0], box[2], depth, silhouette, inv_d, mismatch, soft)
 
 
 @njit_serial
@@ -384,7 +391,7 @@ def sigma(roi: RegionOfInterest, segments, radii, active_parts=None, params: Lik
     segs, rad, active = _check_hypotheses(segments, radii, active_parts, batched=True)
     out = np.empty(segs.shape[0])
     _sigma_kernel(_to_camera(roi, segs), rad, active, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
-                  roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, out)
+                  roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette), out)
     return out
 
 

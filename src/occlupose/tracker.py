@@ -1,0 +1,168 @@
+"""The tracker: the paper's three stages on every frame, one body per label.
+
+Per frame (paper III): update the occupancy grid (III-A), label and track the moving cells (III-B),
+then for each person: move the last pose to the label's new centre of mass, test which parts are
+visible through the grid (III-D), run the particle filter over the visible tree (III-C), estimate,
+and keep the cells the body explains "moving" so a person who keeps still is not absorbed into the
+background.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .body import (N_DOF, PART_DOFS, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics, neutral_pose,
+                   part_spheres)
+from .filters import ParticleFilter, StateModel, make_filter
+from .grid import GridBox, GridConfig
+from .hypotheses import Likelihood, LikelihoodParams
+from .labelling import Label, LabellingParams
+from .occlusion import OcclusionParams, PartVisibility, joint_visibility
+from .pipeline import Segmenter
+
+__all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION"]
+
+#: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
+#: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
+DIFFUSION = np.array([0.03] * 3 + [0.06] * 3 + [0.12] * 3 + ([0.15] * 3 + [0.2]) * 2 + ([0.12] * 3 + [0.15]) * 2)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Every parameter of the three stages; defaults are the paper's (section IV) where it gives them."""
+
+    grid: GridConfig = field(default_factory=GridConfig)
+    labelling: LabellingParams = field(default_factory=LabellingParams)
+    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True))
+    occlusion: OcclusionParams = field(default_factory=OcclusionParams)
+    method: str = "ours"
+    n_particles: int | None = None
+    n_layers: int | None = None
+    min_person_cells: int = 150  # labels smaller than this are not taken for people
+    hold_still_people: bool = True
+
+    def filter_settings(self):
+        return make_filter(self.method, self.n_particles, self.n_layers)
+
+
+@dataclass(frozen=True, eq=False)
+class PersonEstimate:
+    """One person in one frame: joints (15, 3) world metres, visibility flags, pose (25,), confidence."""
+
+    id: int
+    joints_m: np.ndarray
+    joints_visible: np.ndarray
+    parts_visible: np.ndarray
+    pose: np.ndarray
+    confidence: float
+    paused: bool
+
+    def as_dict(self) -> dict:
+        return {"id": self.id, "joints": np.round(self.joints_m, 4).tolist(), "joints_visible": self.joints_visible.astype(int).tolist(),
+                "parts_visible": self.parts_visible.astype(int).tolist(), "pose": np.round(self.pose, 5).tolist(),
+                "confidence": round(float(self.confidence), 4), "paused": self.paused}
+
+
+@dataclass(frozen=True, eq=False)
+class FrameEstimate:
+    index: int
+    timestamp_s: float
+    people: tuple[PersonEstimate, ...]
+    seconds: dict  # time per stage
+
+
+def _state_model() -> StateModel:
+    order = ("torso", "head", "left_arm", "right_arm", "left_leg", "right_leg")
+    partitions = tuple((name, np.array(PARTITION_DOFS[name])) for name in order)
+    return StateModel(DIFFUSION, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1])
+
+
+class PersonTracker:
+    """The body model and its particle filter for one label."""
+
+    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator):
+        self.id, self.config = label.id, config
+        height = float(np.clip(label.bbox_max_m[2] + 0.03, 1.3, 2.1))
+        self.shape = BodyShape.from_dimensions(height)
+        eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
+        towards = eye[:2] - label.centre_m[:2]
+        towards /= max(np.linalg.norm(towards), 1e-9)
+        # the paper starts at the label's centre of mass; the labelled cells are the visible surface,
+        # so the body's axis is one torso radius behind it
+        root_xy = label.centre_m[:2] - self.shape.radii()[0, 0] * towards
+        pose = neutral_pose((root_xy[0], root_xy[1], self.shape.standing_pelvis_height_m), float(np.arctan2(towards[1], towards[0])))
+        self.filter = ParticleFilter(_state_model(), config.filter_settings())
+        spread = DIFFUSION * 2.0
+        spread[2] = 0.05
+        self.filter.init(pose, spread, rng)
+        self.pose, self.centre = pose, label.centre_m.copy()
+        self.visibility = PartVisibility(config.occlusion)
+        self.confidence = 0.0
+
+    def step(self, label: Label, grid, depth_m: dict, masks: dict, rng) -> PersonEstimate:
+        radii = self.shape.radii()
+        delta = np.zeros(3)
+        delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
+        self.centre = label.centre_m.copy()
+        self.pose = self.pose.copy()
+        self.pose[:3] += delta
+        self.filter.translate((0, 1, 2), delta)
+        state = self.visibility.update(self.pose, self.shape, grid)
+        if not state.paused:
+            likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
+                                                 [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
+            shape = self.shape
+
+            def log_weight(particles, dofs):
+                return -likelihood.sigma(forward_kinematics(particles, shape).segments, radii, state.visible)
+
+            active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
+            widen = np.ones(N_DOF)
+            for part in np.flatnonzero(state.reappeared):
+                widen[list(PART_DOFS[part])] = self.config.occlusion.widen
+            estimate = self.filter.step(log_weight, rng, active=active, widen=widen)
+            self.pose, self.confidence = np.array(estimate.mean), float(estimate.fit)
+        joints = forward_kinematics(self.pose[None], self.shape).joints[0]
+        return PersonEstimate(self.id, joints, joint_visibility(state.visible), state.visible, self.pose.copy(),
+                              self.confidence, state.paused)
+
+    def body_spheres(self) -> np.ndarray:
+        segments = forward_kinematics(self.pose[None], self.shape).segments
+        return part_spheres(segments, self.shape.radii(), self.config.occlusion.spheres_per_part)[0].reshape(-1, 4)
+
+
+class Tracker:
+    """Stages 1-3 over a stream of frames from fixed, calibrated cameras."""
+
+    def __init__(self, cameras, box: GridBox, config: TrackerConfig = TrackerConfig(), seed: int = 0):
+        self.config = config
+        self.segmenter = Segmenter(cameras, box, config.grid, config.labelling)
+        self.rng = np.random.default_rng(seed)
+        self.people: dict[int, PersonTracker] = {}
+
+    def step(self, depth_m: dict, index: int = 0, timestamp_s: float = 0.0) -> FrameEstimate:
+        seg = self.segmenter.step(depth_m, index, timestamp_s)  # III-A and III-B
+        grid, labels = self.segmenter.grid, seg.labels
+        t0 = time.perf_counter()
+        estimates = []
+        for label in labels.labels:
+            if label.n_cells < self.config.min_person_cells and label.id not in self.people:
+                continue
+            if label.id not in self.people:
+                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng)
+            estimates.append(self.people[label.id].step(label, grid, depth_m, labels.masks, self.rng))
+        for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
+            del self.people[gone]
+        if self.config.hold_still_people:
+            for person in self.people.values():
+                spheres = person.body_spheres()
+                grid.hold_moving(spheres[:, :3], spheres[:, 3] + grid.box.resolution_m)
+        seconds = {"stage1": seg.stage1_s, "stage2": seg.stage2_s, "stage3": time.perf_counter() - t0}
+        return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
+
+    def run(self, frames):
+        for frame in frames:
+            yield self.step(frame.depth_m, frame.index, frame.timestamp_s)

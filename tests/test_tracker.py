@@ -1,0 +1,96 @@
+"""Stage 3 wiring (issue 4, in progress): occlusion state machine, still-person feedback, tracker runs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from occlupose.body import N_PARTS, PART_NAMES, BodyShape, forward_kinematics, neutral_pose, part_spheres
+from occlupose.camera import Camera, Intrinsics
+from occlupose.grid import GridBox, OccupancyGrid
+from occlupose.labelling import Labeller
+from occlupose.occlusion import JOINT_PART, PartVisibility, spheres_seen
+from occlupose.scene import Blob, Box, Scene
+from occlupose.tracker import Tracker, TrackerConfig
+
+CAM = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
+ROOM = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
+BOX = GridBox((-3, -3, 0), (3, 3, 3), 0.05)
+
+
+def grid_seeing(scene_boxes, frames=3):
+    grid = OccupancyGrid(BOX, [CAM])
+    depth = Scene((CAM,), scene_boxes).render(0)
+    for _ in range(frames):
+        grid.update(depth)
+    return grid
+
+
+def test_a_body_in_the_open_is_visible_and_behind_a_wall_is_hidden():
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)  # facing the camera
+    open_room = grid_seeing(ROOM)
+    state = PartVisibility().update(pose, shape, open_room)
+    assert state.visible.all() and not state.paused
+    screen = ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 2.5), "screen"),)  # a tall wall between camera and body
+    state = PartVisibility().update(pose, shape, grid_seeing(screen))
+    assert not state.visible.any() and state.paused
+
+
+def test_legs_behind_a_low_wall_are_hidden_and_their_children_follow():
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
+    low = ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 0.8), "low wall"),)
+    machine = PartVisibility()
+    state = machine.update(pose, shape, grid_seeing(low))
+    names = dict(zip(PART_NAMES, state.visible))
+    assert names["torso"] and names["head"]
+    assert not names["left_shin"] and not names["right_shin"]
+    # a hidden parent hides its child (inheritance, paper III-D)
+    for part in range(N_PARTS):
+        parent = (-1, 0, 0, 2, 0, 4, 0, 6, 0, 8)[part]
+        if parent >= 0 and not state.visible[parent]:
+            assert not state.visible[part]
+    # back in the open: the shins are visible again and flagged as reappeared
+    state = machine.update(pose, shape, grid_seeing(ROOM))
+    assert state.visible.all() and state.reappeared[PART_NAMES.index("left_shin")]
+    assert len(JOINT_PART) == 15 and state.joints.all()
+
+
+def test_spheres_are_seen_through_any_camera():
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), 0.0)
+    spheres = part_spheres(forward_kinematics(pose[None], shape).segments, shape.radii(), 5)[0]
+    assert spheres_seen(spheres, grid_seeing(ROOM)).mean() > 0.8
+
+
+def test_holding_a_still_blob_keeps_it_labelled_past_the_psi_time():
+    blob = Blob((-0.5, 0.5), (0.0, 0.5), start_frame=0, end_frame=10)  # walks 10 frames, then stands still
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=200)
+    held, free = OccupancyGrid(BOX, [CAM]), OccupancyGrid(BOX, [CAM])
+    seen = {"held": 0, "free": 0}
+    labellers = {"held": Labeller(), "free": Labeller()}
+    for frame in range(200):
+        depth = scene.render(frame)
+        for name, grid in (("held", held), ("free", free)):
+            grid.update(depth)
+            if labellers[name].step(grid, depth).labels:
+                seen[name] = frame
+        a, b = blob.segment_at(frame)
+        held.hold_moving(np.linspace(a, b, 8), np.full(8, blob.radius_m + 0.05))
+    assert seen["free"] < 120  # without feedback the still blob fades (the hazard of issue 2)
+    assert seen["held"] == 199  # with it, it stays a label
+
+
+def test_the_tracker_runs_and_the_same_seed_gives_the_same_poses():
+    blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=20, height_m=1.75, radius_m=0.2)
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=14)
+    config = TrackerConfig(n_particles=40, n_layers=2)
+    runs = []
+    for _ in range(2):
+        tracker = Tracker([CAM], BOX, config, seed=3)
+        runs.append([tracker.step(scene.render(f), f) for f in range(14)])
+    people = [p for frame in runs[0] for p in frame.people]
+    assert people and all(p.joints_m.shape == (15, 3) and p.pose.shape == (25,) for p in people)
+    for a, b in zip(runs[0], runs[1]):
+        for pa, pb in zip(a.people, b.people):
+            np.testing.assert_array_equal(pa.pose, pb.pose)
