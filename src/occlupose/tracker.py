@@ -42,6 +42,7 @@ class TrackerConfig:
     n_particles: int | None = None
     n_layers: int | None = None
     min_person_cells: int = 150  # labels smaller than this are not taken for people
+    reinit_after_frames: int = 10  # a paused person is started again from its label after this many frames
     hold_still_people: bool = True
 
     def filter_settings(self):
@@ -84,7 +85,13 @@ class PersonTracker:
     """The body model and its particle filter for one label."""
 
     def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator):
-        self.id, self.config = label.id, config
+        self.id, self.config, self.cameras = label.id, config, cameras
+        self._start(label, rng)
+
+    def _start(self, label: Label, rng) -> None:
+        """Size the body from the label and place a standing pose at it, facing the cameras."""
+        config, cameras = self.config, self.cameras
+        self.paused_frames = 0
         height = float(np.clip(label.bbox_max_m[2] + 0.03, 1.3, 2.1))
         self.shape = BodyShape.from_dimensions(height)
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
@@ -111,6 +118,10 @@ class PersonTracker:
         self.pose[:3] += delta
         self.filter.translate((0, 1, 2), delta)
         state = self.visibility.update(self.pose, self.shape, grid)
+        self.paused_frames = self.paused_frames + 1 if state.paused else 0
+        if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
+            self._start(label, rng)
+            state = self.visibility.update(self.pose, self.shape, grid)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
