@@ -94,3 +94,26 @@ def test_the_tracker_runs_and_the_same_seed_gives_the_same_poses():
     for a, b in zip(runs[0], runs[1]):
         for pa, pb in zip(a.people, b.people):
             np.testing.assert_array_equal(pa.pose, pb.pose)
+
+
+def test_cli_track_writes_one_json_line_per_frame(tmp_path, capsys):
+    import json
+
+    from occlupose.cli import main
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import simulate
+
+    scenario = parse_scenario({
+        "name": "w", "duration_s": 0.5, "seed": 1, "room": {"size_m": [6.0, 5.0, 2.8]},
+        "cameras": [{"name": "kinect", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}],
+        "people": [{"segments": [{"motion": "walk", "position_m": [2.0, 3.2], "params": {"path_m": [[0, 0], [2.0, 0]]}}]}],
+    })
+    seq = simulate(scenario, tmp_path / "seq", progress=False)
+    out = tmp_path / "poses.jsonl"
+    assert main(["track", str(seq), "--out", str(out), "--particles", "30", "--layers", "2", "--quiet"]) == 0
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [line["frame"] for line in lines] == list(range(15))
+    tracked = [p for line in lines for p in line["people"]]
+    assert tracked and len(tracked[-1]["joints"]) == 15 and len(tracked[-1]["pose"]) == 25
+    assert "fps" in capsys.readouterr().out
+    assert main(["track", str(seq), "--out", str(out), "--quiet"]) == 2  # no overwrite without --force

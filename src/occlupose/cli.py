@@ -61,6 +61,38 @@ def _cmd_label(args) -> int:
     return 0
 
 
+def _cmd_track(args) -> int:
+    import json
+    import time
+
+    from tqdm import tqdm
+
+    from .io import open_sequence
+    from .pipeline import grid_box_from_depth
+    from .tracker import Tracker, TrackerConfig
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        print(f"occlupose: {out} exists; pass --force to replace it", file=sys.stderr)
+        return 2
+    reader = open_sequence(args.sequence, strict=args.strict)
+    box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
+    config = TrackerConfig(method=args.method, n_particles=args.particles, n_layers=args.layers)
+    tracker = Tracker(reader.cameras, box, config, seed=args.seed)
+    started, n = time.perf_counter(), 0
+    with out.open("w", encoding="utf-8") as handle:  # one complete line per frame, flushed: a killed run leaves valid lines
+        for estimate in tqdm(tracker.run(reader), total=len(reader), desc=f"tracking ({args.method})", disable=args.quiet):
+            line = {"frame": estimate.index, "timestamp_s": round(estimate.timestamp_s, 6),
+                    "people": [p.as_dict() for p in estimate.people]}
+            handle.write(json.dumps(line) + "\n")
+            handle.flush()
+            n += 1
+    elapsed = time.perf_counter() - started
+    print(f"{n} frames in {elapsed:.1f} s ({n / max(elapsed, 1e-9):.1f} fps, numba compilation included), "
+          f"{len(reader.skipped)} skipped; poses written to {out}")
+    return 0
+
+
 def _cmd_simulate(args) -> int:
     from .sim.scenario import load_scenario
     from .sim.simulate import simulate
@@ -101,6 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     label.add_argument("--force", action="store_true", help="replace --out if it exists")
     label.add_argument("--quiet", action="store_true")
     label.set_defaults(func=_cmd_label)
+    track = sub.add_parser("track", help="track the people of a recording (stages 1-3; work in progress) and write poses as JSON lines")
+    track.add_argument("sequence")
+    track.add_argument("--method", choices=("ours", "apf", "ps"), default="ours")
+    track.add_argument("--out", default="poses.jsonl")
+    track.add_argument("--seed", type=int, default=0)
+    track.add_argument("--particles", type=int, default=None, help="particles (default: the method's paper setting)")
+    track.add_argument("--layers", type=int, default=None, help="annealing layers (ours, apf)")
+    track.add_argument("--strict", action="store_true")
+    track.add_argument("--force", action="store_true", help="replace --out if it exists")
+    track.add_argument("--quiet", action="store_true")
+    track.set_defaults(func=_cmd_track)
     simulate = sub.add_parser("simulate", help="render a scenario (or a built-in suite) into depth recordings with ground truth")
     simulate.add_argument("scenario", nargs="?", help="a scenario TOML file (see the README)")
     simulate.add_argument("out", nargs="?", help="output folder (new or empty)")
