@@ -66,8 +66,14 @@ def joint_visibility(parts_visible: np.ndarray) -> np.ndarray:
     return np.asarray(parts_visible)[list(JOINT_PART)]
 
 
-def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float = 0.8) -> np.ndarray:
-    """``spheres : (P, n, 4)`` centres and radii -> ``(P, n)`` bool: seen by at least one camera."""
+def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float = 0.8, masks: dict | None = None,
+                 label_id: int | None = None) -> np.ndarray:
+    """``spheres : (P, n, 4)`` centres and radii -> ``(P, n)`` bool: seen by at least one camera.
+
+    With the label images of stage 2 (``masks``: camera name -> (H, W) label IDs) a sphere whose
+    pixel shows the person's own label also counts as seen: a limb behind the person's other limbs
+    is hidden by the person, not by the scene, and the hypothesis renderer's z-buffer handles that
+    case (our departure from the paper, which would freeze self-occluded limbs)."""
     centres, radii = spheres[..., :3].reshape(-1, 3), spheres[..., 3].reshape(-1, 1)
     seen = np.zeros(len(centres), dtype=bool)
     for camera in grid.cameras:
@@ -80,6 +86,14 @@ def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float
             codes = np.zeros(len(centres), dtype=np.uint8)
             codes[inside] = visibility[cells[inside, 0], cells[inside, 1], cells[inside, 2]]
             seen |= codes == VISIBLE
+        if masks is not None and label_id is not None and camera.name in masks:
+            uv, z = camera.project(centres + surface_offset * radii * towards)
+            h, w = camera.shape
+            ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
+            pix = np.rint(uv[ok]).astype(int)
+            own = np.zeros(len(centres), dtype=bool)
+            own[ok] = masks[camera.name][pix[:, 1], pix[:, 0]] == label_id
+            seen |= own
     return seen.reshape(spheres.shape[:2])
 
 
@@ -91,7 +105,8 @@ class PartVisibility:
         self.visible = np.ones(N_PARTS, dtype=bool)
         self.memory: np.ndarray | None = None
 
-    def update(self, pose: np.ndarray, shape: BodyShape, grid: OccupancyGrid) -> VisibilityState:
+    def update(self, pose: np.ndarray, shape: BodyShape, grid: OccupancyGrid, masks: dict | None = None,
+               label_id: int | None = None) -> VisibilityState:
         """Test every part of ``pose (25,)`` (hidden parts at their remembered configuration)."""
         pose = np.asarray(pose, dtype=np.float64)
         if self.memory is None:
@@ -101,7 +116,7 @@ class PartVisibility:
             test[list(PART_DOFS[part])] = self.memory[list(PART_DOFS[part])]
         segments = forward_kinematics(test[None], shape).segments
         spheres = part_spheres(segments, shape.radii(), self.params.spheres_per_part)[0]
-        seen = spheres_seen(spheres, grid, self.params.surface_offset)
+        seen = spheres_seen(spheres, grid, self.params.surface_offset, masks, label_id)
         visible = (~seen).sum(axis=1) <= self.params.hidden_fraction * self.params.spheres_per_part
         for part in range(N_PARTS):  # kinematic order: parents come first
             if PART_PARENT[part] >= 0 and not visible[PART_PARENT[part]]:

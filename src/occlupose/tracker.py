@@ -25,6 +25,11 @@ from .pipeline import Segmenter
 
 __all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION"]
 
+#: The DOFs of the head, shoulders, elbows, hips and knees (angles relative to the parent part).
+LIMB_DOFS = np.arange(6, N_DOF)
+#: Frames of label centres used to tell a walking direction.
+HEADING_FRAMES = 6
+
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
 DIFFUSION = np.array([0.03] * 3 + [0.06] * 3 + [0.12] * 3 + ([0.15] * 3 + [0.2]) * 2 + ([0.12] * 3 + [0.15]) * 2)
@@ -44,6 +49,7 @@ class TrackerConfig:
     min_person_cells: int = 150  # labels smaller than this are not taken for people
     reinit_after_frames: int = 10  # a paused person is started again from its label after this many frames
     hold_still_people: bool = True
+    pose_prior: float = 5.0  # weight of the soft prior towards a rest pose on the limb angles (0 = the paper)
 
     def filter_settings(self):
         return make_filter(self.method, self.n_particles, self.n_layers)
@@ -84,8 +90,9 @@ def _state_model() -> StateModel:
 class PersonTracker:
     """The body model and its particle filter for one label."""
 
-    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator):
+    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None = None):
         self.id, self.config, self.cameras = label.id, config, cameras
+        self.heading = heading
         self._start(label, rng)
 
     def _start(self, label: Label, rng) -> None:
@@ -100,10 +107,13 @@ class PersonTracker:
         # the paper starts at the label's centre of mass; the labelled cells are the visible surface,
         # so the body's axis is one torso radius behind it
         root_xy = label.centre_m[:2] - self.shape.radii()[0, 0] * towards
-        pose = neutral_pose((root_xy[0], root_xy[1], self.shape.standing_pelvis_height_m), float(np.arctan2(towards[1], towards[0])))
+        # facing: where the label walks to (people walk forwards), else the cameras
+        yaw = self.heading if self.heading is not None else float(np.arctan2(towards[1], towards[0]))
+        pose = neutral_pose((root_xy[0], root_xy[1], self.shape.standing_pelvis_height_m), yaw)
         self.filter = ParticleFilter(_state_model(), config.filter_settings())
         spread = DIFFUSION * 2.0
         spread[2] = 0.05
+        spread[3] = 0.3 if self.heading is not None else np.pi / 2  # unknown orientation: search it widely
         self.filter.init(pose, spread, rng)
         self.pose, self.centre = pose, label.centre_m.copy()
         self.visibility = PartVisibility(config.occlusion)
@@ -117,18 +127,23 @@ class PersonTracker:
         self.pose = self.pose.copy()
         self.pose[:3] += delta
         self.filter.translate((0, 1, 2), delta)
-        state = self.visibility.update(self.pose, self.shape, grid)
+        state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
             self._start(label, rng)
-            state = self.visibility.update(self.pose, self.shape, grid)
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
             shape = self.shape
 
+            prior = self.config.pose_prior
+
             def log_weight(particles, dofs):
-                return -likelihood.sigma(forward_kinematics(particles, shape).segments, radii, state.visible)
+                fit = likelihood.sigma(forward_kinematics(particles, shape).segments, radii, state.visible)
+                # our addition: limbs that draw no pixel (hidden behind the person's own body) cost
+                # nothing in the paper's sigma and drift to extreme angles; a weak prior keeps them sane
+                return -fit - prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
 
             active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
             widen = np.ones(N_DOF)
@@ -153,6 +168,7 @@ class Tracker:
         self.segmenter = Segmenter(cameras, box, config.grid, config.labelling)
         self.rng = np.random.default_rng(seed)
         self.people: dict[int, PersonTracker] = {}
+        self._centres: dict[int, list] = {}  # recent label centres, for the walking direction
 
     def step(self, depth_m: dict, index: int = 0, timestamp_s: float = 0.0) -> FrameEstimate:
         seg = self.segmenter.step(depth_m, index, timestamp_s)  # III-A and III-B
@@ -160,19 +176,34 @@ class Tracker:
         t0 = time.perf_counter()
         estimates = []
         for label in labels.labels:
-            if label.n_cells < self.config.min_person_cells and label.id not in self.people:
-                continue
+            history = self._centres.setdefault(label.id, [])
+            history.append(label.centre_m[:2].copy())
+            del history[:-HEADING_FRAMES]
+            if label.id not in self.people and (label.n_cells < self.config.min_person_cells or len(history) < HEADING_FRAMES):
+                continue  # not a person (yet): too small, or not seen long enough to tell where it walks
             if label.id not in self.people:
-                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng)
-            estimates.append(self.people[label.id].step(label, grid, depth_m, labels.masks, self.rng))
+                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history))
+            person = self.people[label.id]
+            person.heading = self._heading(history)
+            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng))
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
             del self.people[gone]
+        for gone in set(self._centres) - set(self.segmenter.labeller.tracker.active_ids):
+            del self._centres[gone]
         if self.config.hold_still_people:
             for person in self.people.values():
                 spheres = person.body_spheres()
                 grid.hold_moving(spheres[:, :3], spheres[:, 3] + grid.box.resolution_m)
         seconds = {"stage1": seg.stage1_s, "stage2": seg.stage2_s, "stage3": time.perf_counter() - t0}
         return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
+
+    def _heading(self, history) -> float | None:
+        """Walking direction (yaw, rad) of a label over the last frames, or None below 0.3 m/s."""
+        if len(history) < HEADING_FRAMES:
+            return None
+        step = (history[-1] - history[0]) / (len(history) - 1)
+        fps = 30.0
+        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) * fps > 0.3 else None
 
     def run(self, frames):
         for frame in frames:
