@@ -14,13 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import (N_DOF, PART_DOFS, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics, neutral_pose,
+from .body import (N_DOF, N_PARTS, PART_DOFS, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics, neutral_pose,
                    part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
 from .labelling import Label, LabellingParams
-from .occlusion import OcclusionParams, PartVisibility, joint_visibility
+from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
 from .pipeline import Segmenter
 
 __all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION"]
@@ -49,7 +49,12 @@ class TrackerConfig:
     min_person_cells: int = 150  # labels smaller than this are not taken for people
     reinit_after_frames: int = 10  # a paused person is started again from its label after this many frames
     hold_still_people: bool = True
+    occlusion_handling: bool | None = None  # None: on for "ours", off for the baselines "apf" and "ps" (as in the paper)
     pose_prior: float = 5.0  # weight of the soft prior towards a rest pose on the limb angles (0 = the paper)
+
+    @property
+    def handles_occlusion(self) -> bool:
+        return self.method == "ours" if self.occlusion_handling is None else bool(self.occlusion_handling)
 
     def filter_settings(self):
         return make_filter(self.method, self.n_particles, self.n_layers)
@@ -127,7 +132,10 @@ class PersonTracker:
         self.pose = self.pose.copy()
         self.pose[:3] += delta
         self.filter.translate((0, 1, 2), delta)
-        state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
+        if not self.config.handles_occlusion:  # the baselines estimate every part, seen or not
+            state = VisibilityState(np.ones(N_PARTS, dtype=bool), np.zeros(N_PARTS, dtype=bool), False)
+        else:
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
             self._start(label, rng)
