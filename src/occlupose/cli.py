@@ -77,11 +77,17 @@ def _cmd_track(args) -> int:
         return 2
     reader = open_sequence(args.sequence, strict=args.strict)
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
-    config = TrackerConfig(method=args.method, n_particles=args.particles, n_layers=args.layers)
+    import dataclasses
+
+    from .config import load_config
+
+    config = load_config(args.config) if args.config else TrackerConfig()
+    overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
+    config = dataclasses.replace(config, **overrides)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed)
     started, n = time.perf_counter(), 0
     with out.open("w", encoding="utf-8") as handle:  # one complete line per frame, flushed: a killed run leaves valid lines
-        for estimate in tqdm(tracker.run(reader), total=len(reader), desc=f"tracking ({args.method})", disable=args.quiet):
+        for estimate in tqdm(tracker.run(reader), total=len(reader), desc=f"tracking ({config.method})", disable=args.quiet):
             line = {"frame": estimate.index, "timestamp_s": round(estimate.timestamp_s, 6),
                     "people": [p.as_dict() for p in estimate.people]}
             handle.write(json.dumps(line) + "\n")
@@ -90,6 +96,13 @@ def _cmd_track(args) -> int:
     elapsed = time.perf_counter() - started
     print(f"{n} frames in {elapsed:.1f} s ({n / max(elapsed, 1e-9):.1f} fps, numba compilation included), "
           f"{len(reader.skipped)} skipped; poses written to {out}")
+    return 0
+
+
+def _cmd_config(args) -> int:
+    from .config import defaults_toml
+
+    print(defaults_toml(), end="")
     return 0
 
 
@@ -135,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     label.set_defaults(func=_cmd_label)
     track = sub.add_parser("track", help="track the people of a recording (stages 1-3; work in progress) and write poses as JSON lines")
     track.add_argument("sequence")
-    track.add_argument("--method", choices=("ours", "apf", "ps"), default="ours")
+    track.add_argument("--method", choices=("ours", "apf", "ps"), default=None, help="default: ours (or the --config file's)")
+    track.add_argument("--config", default=None, help="a TOML configuration (see `occlupose config --defaults`)")
     track.add_argument("--out", default="poses.jsonl")
     track.add_argument("--seed", type=int, default=0)
     track.add_argument("--particles", type=int, default=None, help="particles (default: the method's paper setting)")
@@ -144,6 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--force", action="store_true", help="replace --out if it exists")
     track.add_argument("--quiet", action="store_true")
     track.set_defaults(func=_cmd_track)
+    config = sub.add_parser("config", help="print the configuration")
+    config.add_argument("--defaults", action="store_true", help="every parameter with its default and a comment, as TOML")
+    config.set_defaults(func=_cmd_config)
     simulate = sub.add_parser("simulate", help="render a scenario (or a built-in suite) into depth recordings with ground truth")
     simulate.add_argument("scenario", nargs="?", help="a scenario TOML file (see the README)")
     simulate.add_argument("out", nargs="?", help="output folder (new or empty)")

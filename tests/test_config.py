@@ -1,0 +1,52 @@
+"""The one configuration of the three stages, from TOML (issue 4)."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from occlupose.cli import main
+from occlupose.config import COMMENTS, ConfigError, config_from_dict, defaults_toml, load_config
+from occlupose.tracker import TrackerConfig
+
+
+def test_the_printed_defaults_read_back_as_the_defaults():
+    config = config_from_dict(tomllib.loads(defaults_toml()))
+    assert config == TrackerConfig()
+    assert config.grid.hmm.alpha == 0.01 and config.grid.hmm.gamma == 0.4
+
+
+def test_every_parameter_has_a_one_line_comment():
+    text = defaults_toml()
+    body = [line for line in text.splitlines() if line and not line.startswith(("[", "#"))]
+    assert all(" # " in line for line in body)
+    assert sum(len(v) for v in COMMENTS.values()) == len(body) + text.count("# occlusion_handling = (unset)")
+
+
+def test_values_are_applied(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[hmm]\npsi = 1e-10\n[tracker]\nmethod = 'apf'\nn_particles = 50\n[likelihood]\nsubsample = 2\n")
+    config = load_config(path)
+    assert config.grid.hmm.psi == 1e-10 and config.method == "apf" and config.n_particles == 50
+    assert config.likelihood.subsample == 2 and config.filter_settings().n_particles == 50
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[hmm]\ndelta = 0.1\n", r"\[hmm\]: unknown key 'delta'"),
+    ("[hmm]\nalpha = 2.0\n", r"\[hmm\]: Expected alpha a probability"),
+    ("[labelling]\nmin_cells = 'many'\n", r"\[labelling\]: 'min_cells' must be int, got str"),
+    ("[tracker]\nmethod = 'kalman'\n", r"'method' must be ours, apf or ps"),
+    ("[camera]\nfx = 1\n", r"unknown section \[camera\]"),
+    ("[occlusion]\nhidden_fraction = 1.5\n", r"\[occlusion\]: Expected hidden_fraction"),
+])
+def test_bad_configurations_name_the_key(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_config(path)
+
+
+def test_cli_prints_the_defaults(capsys):
+    assert main(["config", "--defaults"]) == 0
+    assert "[hmm]" in capsys.readouterr().out
