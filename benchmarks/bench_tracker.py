@@ -57,7 +57,6 @@ def main() -> None:
             totals.append(time.perf_counter() - t0)
             if out.people:
                 stages.append([out.seconds["stage1"], out.seconds["stage2"], out.seconds["stage3"]])
-                
         s = np.median(np.array(stages), axis=0) * 1e3
         tracked = np.array(totals)[-len(stages):]
         total = np.median(tracked) * 1e3

@@ -50,3 +50,10 @@ def test_bad_configurations_name_the_key(tmp_path, text, match):
 def test_cli_prints_the_defaults(capsys):
     assert main(["config", "--defaults"]) == 0
     assert "[hmm]" in capsys.readouterr().out
+
+
+def test_a_gigantic_integer_is_a_config_error_not_a_bare_value_error(tmp_path):
+    path = tmp_path / "huge.toml"
+    path.write_text("[labelling]\nmin_cells = " + "9" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(path)

@@ -2,7 +2,24 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import numpy as np
+
+
+def read_toml(path, error: type[Exception], what: str) -> dict:
+    """Parse a TOML file; a missing or invalid file raises ``error`` naming the file and ``what`` it is.
+
+    ``ValueError`` is caught too: tomllib raises a plain one for integers of more than 4300 digits.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as exc:
+        raise error(f"{path}: not valid TOML ({exc})") from None
 
 
 def check_float_depth(depth: np.ndarray, what: str = "depth") -> None:

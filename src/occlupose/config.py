@@ -10,9 +10,9 @@ one-line comment.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
+from ._validate import read_toml
 from .errors import OcclusionPoseError
 from .grid import GridConfig, HMMParams, ObservationParams
 from .hypotheses import LikelihoodParams
@@ -96,12 +96,7 @@ def config_from_dict(data: dict) -> TrackerConfig:
 
 def load_config(path) -> TrackerConfig:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: configuration file not found") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, ConfigError, "configuration file")
     try:
         return config_from_dict(data)
     except ConfigError as exc:

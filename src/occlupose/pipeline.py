@@ -1,7 +1,5 @@
-"""The wiring of the paper's stages. For now stages 1-2: grid update, then labelling and tracking.
-
-The tracker issue extends :class:`Segmenter` with stage 3; the step keeps the paper's order.
-"""
+"""The wiring of stages 1-2: grid update, then labelling and tracking (stage 3 builds on it in
+:mod:`occlupose.tracker`)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ exact ray casts (the simulator's ray caster, :mod:`occlupose.sim.render`), witho
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -77,7 +77,6 @@ class Scene:
     grid_max_m: tuple[float, float, float] = (3.0, 3.0, 3.0)
     fps: float = 30.0
     n_frames: int = 150
-    names: tuple[str, ...] = field(default=())
 
     def render(self, frame: int) -> dict[str, np.ndarray]:
         """``{camera name: (H, W) float32 z-depth in metres}`` at ``frame``; 0 = nothing hit."""

@@ -8,12 +8,12 @@ naming the file, the table and the key.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .._validate import read_toml
 from ..errors import OcclusionPoseError
 from .furniture import DEFAULT_SIZES, Furniture, Move
 
@@ -278,10 +278,5 @@ def parse_scenario(data: dict, source: str = "scenario", base_dir: str = ".") ->
 def load_scenario(path) -> Scenario:
     """Read and validate a scenario TOML file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: scenario file not found") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, ScenarioError, "scenario file")
     return parse_scenario(data, str(path), str(path.parent))
