@@ -39,6 +39,7 @@ def main() -> None:
     parser.add_argument("--sequences", nargs="+", default=["seq12_no_occlusion", "seq02_walk_behind_couch",
                                                            "seq01_couch_behind_table", "seq04_reach_behind_table"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
+    parser.add_argument("--methods", nargs="+", default=["ours", "apf", "ps"])
     args = parser.parse_args()
     scenarios = {s.name: s for s in suite_scenarios("paper", quick=True)}
     root = Path(tempfile.mkdtemp())
@@ -46,7 +47,7 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for name in args.sequences:
         folder = simulate(scenarios[name], root / name, progress=False)
-        for method in ("ours", "apf", "ps"):
+        for method in args.methods:
             e = np.concatenate([errors(folder, method, seed) for seed in args.seeds])
             print(f"| {name} | {method} | {100 * e.mean():.1f} cm | {100 * (e < 0.2).mean():.0f} % | {len(e)} |")
 

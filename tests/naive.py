@@ -84,3 +84,53 @@ def label_image(camera, depth, box, volume, offset):
             if np.all(cell >= 0) and np.all(cell < volume.shape):
                 out[v, u] = volume[tuple(cell)]
     return out
+
+
+def anneal_beta(log_weights, survival=0.5, n_iter=60):
+    """Twin of filters.anneal_beta: the same bisection on NumPy's weights."""
+    lw = np.asarray(log_weights, dtype=float)
+    finite = lw[np.isfinite(lw)]
+    if finite.size == 0 or finite.max() == finite.min():
+        return 1.0
+
+    def rate(beta):
+        w = np.where(np.isfinite(lw), np.exp(beta * (np.where(np.isfinite(lw), lw, 0.0) - finite.max())), 0.0)
+        w = w / w.sum()
+        return 1.0 / (w.size * np.square(w).sum())
+
+    if rate(0.0) <= survival:
+        return 0.0
+    lo, hi = 0.0, 1.0 / (finite.max() - finite.min())
+    while rate(hi) > survival and hi < 1e12:
+        lo, hi = hi, 4.0 * hi
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rate(mid) > survival else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def hold_moving(q, state, box, centres, radii, floor, moving, static, empty):
+    """Twin of OccupancyGrid.hold_moving on arrays q (nx, ny, nz, 3) and state (nx, ny, nz), in place."""
+    res, shape = box.resolution_m, np.array(box.shape)
+    cells = []
+    for centre, radius in zip(np.asarray(centres, float).reshape(-1, 3), np.asarray(radii, float).reshape(-1)):
+        reach = radius + 0.5 * res
+        lo = np.maximum(np.floor((centre - reach - box.min_m) / res).astype(int), 0)
+        hi = np.minimum(np.floor((centre + reach - box.min_m) / res).astype(int) + 1, shape)
+        if np.any(hi <= lo):
+            continue
+        grid = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), axis=-1).reshape(-1, 3)
+        near = np.linalg.norm(box.cell_centres(grid) - centre, axis=1) <= reach
+        cells.append(grid[near])
+    if not cells:
+        return 0
+    cells = np.unique(np.concatenate(cells), axis=0)
+    v = q[cells[:, 0], cells[:, 1], cells[:, 2]]
+    held = (v[:, static] + v[:, moving] > v[:, empty]) & (v[:, moving] >= v[:, static])
+    cells, v = cells[held], v[held]
+    changed = int(np.count_nonzero(v[:, static] > floor))
+    v[:, moving] += v[:, static] - floor
+    v[:, static] = floor
+    q[cells[:, 0], cells[:, 1], cells[:, 2]] = v
+    state[cells[:, 0], cells[:, 1], cells[:, 2]] = moving
+    return changed

@@ -297,3 +297,14 @@ def test_impossible_particles_get_zero_weight():
     e = f.step(lambda x, d: np.where(x[:, 0] > TRUTH[0] + 0.2, -np.inf, gaussian(x, d)), rng)
     assert (e.weights[e.log_weights == -np.inf] == 0).all()
     assert np.isfinite(e.mean).all()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_beta_kernel_matches_its_numpy_twin(seed):
+    import naive
+
+    rng = np.random.default_rng(seed)
+    lw = rng.normal(scale=10.0 ** rng.uniform(-3, 4), size=int(rng.integers(2, 500)))
+    lw[rng.random(lw.size) < 0.2] = -np.inf
+    for target in (0.1, 0.5, 0.9):
+        assert anneal_beta(lw, target) == pytest.approx(naive.anneal_beta(lw, target), rel=1e-9, abs=1e-12)

@@ -305,3 +305,33 @@ def test_kernel_matches_the_dense_numpy_twin(seed):
         for c, camera in enumerate(cams):
             np.testing.assert_array_equal(grid.visibility_of(camera.name), codes[c])
     assert grid.moving_count == int((grid.state == MOVING).sum())
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hold_moving_kernel_matches_its_numpy_twin(seed):
+    rng = np.random.default_rng(seed)
+    grid = corridor_grid()
+    q = rng.dirichlet([1.0, 1.0, 1.0], size=grid.box.shape).astype(np.float32)
+    grid._q[...] = q
+    state = np.asarray(grid.state).copy()
+    centres = rng.uniform(grid.box.min_m, grid.box.max_m, size=(12, 3))
+    centres[0] = np.asarray(grid.box.min_m) - 0.05  # a sphere half outside the box
+    radii = rng.uniform(0.02, 0.3, size=12)
+    expected_q, expected_state = q.copy(), state.copy()
+    expected = naive.hold_moving(expected_q, expected_state, grid.box, centres, radii, grid.config.floor, MOVING, STATIC, EMPTY)
+    assert grid.hold_moving(centres, radii) == expected > 0
+    np.testing.assert_array_equal(grid.posterior, expected_q)
+    np.testing.assert_array_equal(grid.state, expected_state)
+
+
+def test_hold_moving_leaves_static_background_alone():
+    """Holding a static wall would make background "moving" (a phantom label a phantom person keeps alive)."""
+    grid = corridor_grid()
+    for _ in range(5):
+        grid.update(wall_depth())
+    wall = cell_at(grid, (WALL_M, 0.0, 1.0))
+    assert grid.state[wall] == STATIC
+    before = grid.posterior[wall].copy()
+    assert grid.hold_moving(np.array([[WALL_M, 0.0, 1.0]]), np.array([0.2])) == 0
+    np.testing.assert_array_equal(grid.posterior[wall], before)
+    assert grid.state[wall] == STATIC

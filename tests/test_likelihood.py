@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from occlupose.camera import Camera, Intrinsics
-from occlupose.hypotheses import Likelihood, LikelihoodParams, RegionOfInterest, log_likelihood, render, sigma
+from occlupose.hypotheses import (Likelihood, LikelihoodParams, RegionOfInterest, log_likelihood, render, render_bases, sigma,
+                                  sigma_over_base)
 
 SMALL = Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48)
 SMALL_DISTORTED = Intrinsics(58.0, 61.0, 30.0, 25.0, 64, 48, distortion=(0.12, -0.05, 0.002, -0.001, 0.01))
@@ -219,6 +220,32 @@ def test_a_batch_scores_like_one_hypothesis_at_a_time(observed):
     singles = [sigma(roi, segs[n : n + 1], rad)[0] for n in range(len(segs))]
     np.testing.assert_array_equal(batch, singles)
     np.testing.assert_array_equal(sigma(roi, segs, rad), batch)  # deterministic
+
+
+@pytest.mark.parametrize("soft", [False, True])
+@pytest.mark.parametrize("moved", [[2, 3], [1], [6, 7, 8, 9]])
+def test_drawing_moved_parts_over_shared_bases_equals_the_full_sigma(observed, moved, soft):
+    """Partitioned search: the fixed parts drawn once per base, the moved parts per hypothesis."""
+    camera, depth, mask, seg, rad = observed
+    params = LikelihoodParams(soft_silhouette=soft)
+    roi = RegionOfInterest.from_observation(camera, depth, mask, 4)
+    rng = np.random.default_rng(len(moved))
+    bases = seg[None] + rng.normal(0, 0.05, (5, 10, 1, 3))
+    bases[0, 4] = [[-0.2, 0.0, 1.4], [-1.5, 0.0, 2.5]]  # a base part far outside the silhouette's box
+    index = rng.integers(0, 5, 40)
+    segs = bases[index] + rng.normal(0, 0.08, (40, 10, 2, 3)) * np.isin(np.arange(10), moved)[None, :, None, None]
+    segs[0, moved[0]] = [[0.0, -1.0, 1.0], [1.0, -1.5, 0.5]]  # a moved part far outside too
+    moved_parts = np.isin(np.arange(10), moved)
+    hidden = np.zeros(10, bool)
+    hidden[5] = True  # a hidden part: drawn by neither
+    base = render_bases(roi, bases, rad, ~moved_parts & ~hidden, params)
+    over = sigma_over_base(roi, base, index, segs, rad, moved_parts, params)
+    np.testing.assert_allclose(over, sigma(roi, segs, rad, ~hidden, params), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(base.sigma, sigma(roi, bases, rad, ~moved_parts & ~hidden, params), rtol=1e-12, atol=1e-9)
+    with pytest.raises(ValueError, match="disjoint"):
+        sigma_over_base(roi, base, index, segs, rad, ~hidden, params)
+    with pytest.raises(ValueError, match="base_index"):
+        sigma_over_base(roi, base, index + 5, segs, rad, moved_parts, params)
 
 
 # --------------------------------------------------------------------------------------------

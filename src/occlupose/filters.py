@@ -41,6 +41,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ._jit import njit_serial
+
 __all__ = ["LogWeight", "StateModel", "Stage", "APF", "PS", "Combined", "FilterEstimate", "ParticleFilter",
            "PRESETS", "make_filter", "anneal_beta", "survival_rate", "systematic_resample", "evaluations_per_frame"]
 
@@ -227,25 +229,46 @@ def survival_rate(weights: np.ndarray) -> float:
     return float(1.0 / (weights.size * np.square(weights).sum()))
 
 
+@njit_serial
+def _survival_at(shifted, n, beta):
+    """ESS / n of ``w ∝ exp(beta * shifted)`` (shifted <= 0, the finite log weights minus their max)."""
+    s1, s2 = 0.0, 0.0
+    for v in shifted:
+        w = np.exp(beta * v)
+        s1 += w
+        s2 += w * w
+    return s1 * s1 / (n * s2)
+
+
+@njit_serial
+def _anneal_kernel(shifted, n, survival, n_iter):
+    """Bisection of :func:`anneal_beta` on the finite shifted log weights (max 0, min < 0)."""
+    lo, hi = 0.0, -1.0 / shifted.min()
+    while _survival_at(shifted, n, hi) > survival and hi < 1e12:
+        lo, hi = hi, 4.0 * hi
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        if _survival_at(shifted, n, mid) > survival:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def anneal_beta(log_weights: np.ndarray, survival: float = 0.5, n_iter: int = 60) -> float:
     """The exponent beta >= 0 with ``survival_rate(w ∝ exp(beta * log_weights)) ~= survival``, by bisection.
 
     The survival rate decreases with beta. Returns 1.0 when every log weight is equal (any beta
     fits), 0.0 when even beta -> 0 (uniform over the finite ones) survives less than ``survival``.
+    (The bisection runs in a numba kernel; tests/naive.py holds its NumPy twin.)
     """
     lw = np.asarray(log_weights, dtype=float)
     finite = lw[np.isfinite(lw)]
     if finite.size == 0 or finite.max() == finite.min():
         return 1.0
-    if survival_rate(_normalised(lw, 0.0)) <= survival:
+    if finite.size / lw.size <= survival:  # the survival rate at beta -> 0: uniform over the finite ones
         return 0.0
-    lo, hi = 0.0, 1.0 / (finite.max() - finite.min())
-    while survival_rate(_normalised(lw, hi)) > survival and hi < 1e12:
-        lo, hi = hi, 4.0 * hi
-    for _ in range(n_iter):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if survival_rate(_normalised(lw, mid)) > survival else (lo, mid)
-    return 0.5 * (lo + hi)
+    return float(_anneal_kernel(np.ascontiguousarray(finite - finite.max()), lw.size, float(survival), int(n_iter)))
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._jit import njit_parallel, prange
+from ._jit import njit_parallel, njit_serial, prange
 from ._validate import check_float_depth
 from .camera import Camera
 
@@ -308,6 +308,37 @@ def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, tra
         m_stats[ix, 4] = zmax
 
 
+@njit_serial
+def _hold_kernel(q, state, origin, res, centres, radii, floor):
+    """OccupancyGrid.hold_moving: cells within ``radius + res/2`` of a centre (cell centres)."""
+    nx, ny, nz = state.shape
+    changed = 0
+    fl = q.dtype.type(floor)  # compare and store in q's precision, so a second visit changes nothing
+    for s in range(centres.shape[0]):
+        reach = radii[s] + 0.5 * res
+        lo = np.empty(3, dtype=np.int64)
+        hi = np.empty(3, dtype=np.int64)
+        for a, n in ((0, nx), (1, ny), (2, nz)):
+            lo[a] = max(int(np.floor((centres[s, a] - reach - origin[a]) / res)), 0)
+            hi[a] = min(int(np.floor((centres[s, a] + reach - origin[a]) / res)) + 1, n)
+        for i in range(lo[0], hi[0]):
+            dx = origin[0] + (i + 0.5) * res - centres[s, 0]
+            for j in range(lo[1], hi[1]):
+                dy = origin[1] + (j + 0.5) * res - centres[s, 1]
+                for k in range(lo[2], hi[2]):
+                    dz = origin[2] + (k + 0.5) * res - centres[s, 2]
+                    if dx * dx + dy * dy + dz * dz > reach * reach:
+                        continue
+                    po, pm, pe = q[i, j, k, 0], q[i, j, k, 1], q[i, j, k, 2]
+                    if po + pm > pe and pm >= po:
+                        if po > fl:
+                            changed += 1
+                        q[i, j, k, 1] = pm + (po - fl)
+                        q[i, j, k, 0] = fl
+                        state[i, j, k] = MOVING
+    return changed
+
+
 class OccupancyGrid:
     """The occupancy grid of stage 1, observed by one or more fixed cameras.
 
@@ -387,33 +418,20 @@ class OccupancyGrid:
         """Stage 3 -> stage 1 feedback: occupied cells inside the given spheres stay MOVING.
 
         A person the tracker explains (its body's spheres, ``centres_m : (K, 3)``, ``radii_m : (K,)``)
-        would otherwise turn static after psi's ~2.5 s of keeping still. For each occupied cell
-        (p(O) + p(M) > p(E)) inside a sphere the static mass moves to M. Returns the cells changed.
+        would otherwise turn static after psi's ~2.5 s of keeping still. For each cell inside a
+        sphere that is occupied (p(O) + p(M) > p(E)) and still more moving than static
+        (p(M) >= p(O)), the static mass moves to M. Cells that are already static (the couch the
+        person sits on, a wall an arm of the model strays into) are left alone: holding them would
+        turn background into "moving" cells, seed a phantom label, and a phantom tracked person
+        would hold its own cells for ever. Returns the number of cells whose static mass moved
+        (tests/naive.py holds the kernel's NumPy twin).
         """
-        centres = np.asarray(centres_m, dtype=np.float64).reshape(-1, 3)
-        radii = np.asarray(radii_m, dtype=np.float64).reshape(-1)
-        res, shape = self.box.resolution_m, np.array(self.box.shape)
-        cells = []
-        for centre, radius in zip(centres, radii):
-            reach = radius + 0.5 * res
-            lo = np.maximum(np.floor((centre - reach - self.box.min_m) / res).astype(int), 0)
-            hi = np.minimum(np.floor((centre + reach - self.box.min_m) / res).astype(int) + 1, shape)
-            if np.any(hi <= lo):
-                continue
-            grid = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), axis=-1).reshape(-1, 3)
-            near = np.linalg.norm(self.box.cell_centres(grid) - centre, axis=1) <= reach
-            cells.append(grid[near])
-        if not cells:
-            return 0
-        cells = np.unique(np.concatenate(cells), axis=0)
-        q = self._q[cells[:, 0], cells[:, 1], cells[:, 2]]
-        occupied = q[:, STATIC] + q[:, MOVING] > q[:, EMPTY]
-        cells, q = cells[occupied], q[occupied]
-        q[:, MOVING] += q[:, STATIC] - self.config.floor
-        q[:, STATIC] = self.config.floor
-        self._q[cells[:, 0], cells[:, 1], cells[:, 2]] = q
-        self._state[cells[:, 0], cells[:, 1], cells[:, 2]] = MOVING
-        return len(cells)
+        centres = np.ascontiguousarray(np.asarray(centres_m, dtype=np.float64).reshape(-1, 3))
+        radii = np.ascontiguousarray(np.asarray(radii_m, dtype=np.float64).reshape(-1))
+        if radii.shape[0] != centres.shape[0] or not (np.isfinite(centres).all() and np.isfinite(radii).all()):
+            raise ValueError(f"Expected finite centres_m (K, 3) and radii_m (K,), got shapes {np.shape(centres_m)} and {np.shape(radii_m)}")
+        return int(_hold_kernel(self._q, self._state, np.asarray(self.box.min_m), self.box.resolution_m, centres, radii,
+                                self.config.floor))
 
     @property
     def posterior(self) -> np.ndarray:

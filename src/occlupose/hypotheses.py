@@ -39,7 +39,7 @@ mask from stage 2 where the depth has a reading. Readings of the paper, all in `
 * **Several cameras**: sigma is the sum of the cameras' sigmas (independent observations).
 * The weight is ``w = exp(-beta * sigma)``, ``beta = 1`` in the paper (:func:`log_likelihood`).
 
-**The kernel** works in the camera frame (segments are moved there once per call, rays are
+**The kernel** works in the camera frame (each part's end points are moved there as it is prepared, rays are
 ``(x, y, 1)`` per unit of z, so the ray parameter is the z-depth), in parallel over hypotheses.
 Each part is culled: the two end spheres are projected exactly to normalised image bounds (the
 projection of the part is the convex hull of theirs), mapped to the grid's rows and columns by the
@@ -56,7 +56,8 @@ from ._jit import njit_parallel, njit_serial, prange
 from ._validate import check_float_depth
 from .camera import Camera
 
-__all__ = ["LikelihoodParams", "RegionOfInterest", "Likelihood", "sigma", "render", "log_likelihood"]
+__all__ = ["LikelihoodParams", "RegionOfInterest", "Likelihood", "RenderedBase", "sigma", "render", "render_bases",
+           "sigma_over_base", "log_likelihood"]
 
 _FAR = 1e30  # "no hit": finite, kernels are compiled with fastmath
 _HIT = 1e29  # anything below is a hit
@@ -238,13 +239,15 @@ def _index_range(bounds, lo, hi):
 
 
 @njit_serial
-def _prepare(seg, radii, active, x_bounds, y_bounds, table, rects):
-    """Fill each part's row and its grid rectangle (row0, row1, col0, col1), empty when inactive."""
+def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
+    """Fill each part's row (``seg`` world metres, moved into the camera frame by ``T`` = T_camera_world)
+    and its grid rectangle (row0, row1, col0, col1), empty when inactive."""
     nv, nu = y_bounds.shape[0], x_bounds.shape[0]
     for p in range(seg.shape[0]):
         row = table[p]
         for c in range(3):
-            row[c], row[3 + c] = seg[p, 0, c], seg[p, 1, c]
+            row[c] = T[c, 0] * seg[p, 0, 0] + T[c, 1] * seg[p, 0, 1] + T[c, 2] * seg[p, 0, 2] + T[c, 3]
+            row[3 + c] = T[c, 0] * seg[p, 1, 0] + T[c, 1] * seg[p, 1, 1] + T[c, 2] * seg[p, 1, 2] + T[c, 3]
         row[6], row[7] = radii[p, 0], radii[p, 1]
         ux, uy, uz = row[3] - row[0], row[4] - row[1], row[5] - row[2]
         length = np.sqrt(ux * ux + uy * uy + uz * uz)
@@ -283,53 +286,112 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
 
 
 @njit_serial
+def _pixel_score(z, observed, d, inv_d, mismatch, soft):
+    """f^2 of one pixel: rendered z-depth ``z`` (_FAR = no part), observed silhouette flag, measured depth ``d``."""
+    if z < _HIT:
+        if not observed and soft:
+            observed = d > 0.0 and abs(z - d) * inv_d < 1.0
+        if observed:
+            f = min(abs(z - d) * inv_d, 1.0)
+            return f * f
+        return mismatch
+    return mismatch if observed else 0.0
+
+
+@njit_serial
 def _score(zbuf, row0, col0, depth, silhouette, inv_d, mismatch, soft):
     """Sum of f^2 over the box; ``mismatch`` = f_mismatch^2."""
     total = 0.0
     for j in range(zbuf.shape[0]):
         for i in range(zbuf.shape[1]):
-            observed = silhouette[j + row0, i + col0]
-            if zbuf[j, i] < _HIT and not observed and soft:
-                d = depth[j + row0, i + col0]
-                observed = d > 0.0 and abs(zbuf[j, i] - d) * inv_d < 1.0
-            if zbuf[j, i] < _HIT:
-                if observed:
-                    f = min(abs(zbuf[j, i] - depth[j + row0, i + col0]) * inv_d, 1.0)
-                    total += f * f
-                else:
-                    total += mismatch
-            elif observed:
-                total += mismatch
+            total += _pixel_score(zbuf[j, i], silhouette[j + row0, i + col0], depth[j + row0, i + col0], inv_d, mismatch, soft)
     return total
 
 
+@njit_serial
+def _grow(box, rects):
+    """Grow the half-open box ``(row0, row1, col0, col1)`` (empty when row1 <= row0) over the non-empty rects."""
+    for p in range(rects.shape[0]):
+        if rects[p, 1] > rects[p, 0]:
+            if box[1] <= box[0]:
+                box[:] = rects[p]
+            else:
+                box[0], box[1] = min(box[0], rects[p, 0]), max(box[1], rects[p, 1])
+                box[2], box[3] = min(box[2], rects[p, 2]), max(box[3], rects[p, 3])
+
+
 @njit_parallel
-def _sigma_kernel(segs, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft, out):
-    """sigma of each hypothesis ``segs : (N, P, 2, 3)`` (camera frame) into ``out : (N,)``."""
+def _sigma_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft, out):
+    """sigma of each hypothesis ``segs : (N, P, 2, 3)`` (world, ``T`` = T_camera_world) into ``out : (N,)``."""
     n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
         table = np.zeros((n_parts, _COLUMNS))
         rects = np.zeros((n_parts, 4), dtype=np.int64)
-        _prepare(segs[n], radii, active, x_bounds, y_bounds, table, rects)
+        _prepare(segs[n], T, radii, active, x_bounds, y_bounds, table, rects)
         box = roi_box.copy()
-        for p in range(n_parts):  # the box holding the observed silhouette and every part's rectangle
-            if rects[p, 1] > rects[p, 0]:
-                if box[1] <= box[0]:
-                    box[:] = rects[p]
-                else:
-                    box[0], box[1] = min(box[0], rects[p, 0]), max(box[1], rects[p, 1])
-                    box[2], box[3] = min(box[2], rects[p, 2]), max(box[3], rects[p, 3])
+        _grow(box, rects)  # the box holding the observed silhouette and every part's rectangle
         zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
         _zbuffer(table, rects, rays, box[0], box[2], zbuf)
         out[n] = _score(zbuf, box[0], box[2], depth, silhouette, inv_d, mismatch, soft)
 
 
+@njit_parallel
+def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft):
+    """Render the ``active`` parts of each ``segs[b] : (P, 2, 3)`` (world, ``T`` = T_camera_world) into one box holding
+    the observed silhouette and every part; returns ``(box, zbuf (B, h, w), sigma (B,))``."""
+    n_base, n_parts = segs.shape[0], segs.shape[1]
+    tables = np.zeros((n_base, n_parts, _COLUMNS))
+    rects = np.zeros((n_base, n_parts, 4), dtype=np.int64)
+    for b in prange(n_base):
+        _prepare(segs[b], T, radii, active, x_bounds, y_bounds, tables[b], rects[b])
+    box = roi_box.copy()
+    for b in range(n_base):
+        _grow(box, rects[b])
+    zbuf = np.full((n_base, max(box[1] - box[0], 0), max(box[3] - box[2], 0)), _FAR)
+    totals = np.zeros(n_base)
+    for b in prange(n_base):
+        _zbuffer(tables[b], rects[b], rays, box[0], box[2], zbuf[b])
+        totals[b] = _score(zbuf[b], box[0], box[2], depth, silhouette, inv_d, mismatch, soft)
+    return box, zbuf, totals
+
+
+@njit_parallel
+def _over_base_kernel(segs, T, radii, moved, base_index, base_box, base_z, base_sigma, rays, x_bounds, y_bounds, depth,
+                      silhouette, inv_d, mismatch, soft, out):
+    """sigma of hypotheses whose ``moved`` parts are drawn over base ``base_index[n]`` (see :func:`sigma_over_base`)."""
+    n_parts = segs.shape[1]
+    for n in prange(segs.shape[0]):
+        table = np.zeros((n_parts, _COLUMNS))
+        rects = np.zeros((n_parts, 4), dtype=np.int64)
+        _prepare(segs[n], T, radii, moved, x_bounds, y_bounds, table, rects)
+        b = base_index[n]
+        rect = np.zeros(4, dtype=np.int64)
+        _grow(rect, rects)
+        total = base_sigma[b]
+        if rect[1] > rect[0]:
+            zloc = np.full((rect[1] - rect[0], rect[3] - rect[2]), _FAR)
+            _zbuffer(table, rects, rays, rect[0], rect[2], zloc)
+            for j in range(rect[0], rect[1]):
+                inside_rows = base_box[0] <= j < base_box[1]
+                for i in range(rect[2], rect[3]):
+                    z = zloc[j - rect[0], i - rect[2]]
+                    if z >= _HIT:
+                        continue
+                    zb = _FAR
+                    if inside_rows and base_box[2] <= i < base_box[3]:
+                        zb = base_z[b, j - base_box[0], i - base_box[2]]
+                    if z < zb:  # the moved part is in front: this pixel's f changes
+                        total += (_pixel_score(z, silhouette[j, i], depth[j, i], inv_d, mismatch, soft)
+                                  - _pixel_score(zb, silhouette[j, i], depth[j, i], inv_d, mismatch, soft))
+        out[n] = total
+
+
 @njit_serial
-def _render_kernel(seg, radii, active, rays, x_bounds, y_bounds, out):
-    """z-depth of one hypothesis ``seg : (P, 2, 3)`` (camera frame) on the whole grid; 0 = no hit."""
+def _render_kernel(seg, T, radii, active, rays, x_bounds, y_bounds, out):
+    """z-depth of one hypothesis ``seg : (P, 2, 3)`` (world, ``T`` = T_camera_world) on the whole grid; 0 = no hit."""
     table = np.zeros((seg.shape[0], _COLUMNS))
     rects = np.zeros((seg.shape[0], 4), dtype=np.int64)
-    _prepare(seg, radii, active, x_bounds, y_bounds, table, rects)
+    _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects)
     out[:, :] = _FAR
     _zbuffer(table, rects, rays, 0, 0, out)
     for j in range(out.shape[0]):
@@ -373,9 +435,9 @@ def _check_params(params) -> None:
         raise ValueError(f"Expected params of type LikelihoodParams, got {type(params).__name__}")
 
 
-def _to_camera(roi: RegionOfInterest, segs: np.ndarray) -> np.ndarray:
-    T = roi.camera.T_camera_world
-    return np.ascontiguousarray(segs @ T[:3, :3].T + T[:3, 3])
+def _world(segs: np.ndarray) -> np.ndarray:
+    """Segments as the kernels take them (world metres; each kernel moves them to the camera frame)."""
+    return np.ascontiguousarray(segs, dtype=np.float64)
 
 
 def sigma(roi: RegionOfInterest, segments, radii, active_parts=None, params: LikelihoodParams = LikelihoodParams()) -> np.ndarray:
@@ -390,8 +452,65 @@ def sigma(roi: RegionOfInterest, segments, radii, active_parts=None, params: Lik
     _check_params(params)
     segs, rad, active = _check_hypotheses(segments, radii, active_parts, batched=True)
     out = np.empty(segs.shape[0])
-    _sigma_kernel(_to_camera(roi, segs), rad, active, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
+    _sigma_kernel(_world(segs), roi.camera.T_camera_world, rad, active, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
                   roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette), out)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedBase:
+    """The z-buffers of the parts that stay fixed while others are searched, for B hypotheses on one camera.
+
+    box : (4,) int64 ``(row0, row1, col0, col1)`` grid box (it holds the observed silhouette and
+    every base part); zbuf : (B, h, w) float64 z-depth (_FAR = none); sigma : (B,) sigma of the bases
+    alone; parts : (P,) bool, the parts drawn.
+    """
+
+    box: np.ndarray
+    zbuf: np.ndarray
+    sigma: np.ndarray
+    parts: np.ndarray
+
+
+def render_bases(roi: RegionOfInterest, segments, radii, base_parts, params: LikelihoodParams = LikelihoodParams()) -> RenderedBase:
+    """Render the ``base_parts`` of each of the B hypotheses ``segments : (B, P, 2, 3)`` (world metres).
+
+    Partitioned sampling searches a few parts at a time while the others keep each particle's
+    values: drawn once here, they are shared by every layer of the partition's search
+    (:func:`sigma_over_base`), which then draws only the parts that move.
+    """
+    if not isinstance(roi, RegionOfInterest):
+        raise ValueError(f"Expected roi of type RegionOfInterest, got {type(roi).__name__}")
+    _check_params(params)
+    segs, rad, parts = _check_hypotheses(segments, radii, base_parts, batched=True)
+    box, zbuf, totals = _base_kernel(_world(segs), roi.camera.T_camera_world, rad, parts, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
+                                     roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette))
+    return RenderedBase(box, zbuf, totals, parts)
+
+
+def sigma_over_base(roi: RegionOfInterest, base: RenderedBase, base_index, segments, radii, moved_parts,
+                    params: LikelihoodParams = LikelihoodParams()) -> np.ndarray:
+    """sigma of N hypotheses made of base ``base_index[n]`` plus their own ``moved_parts``.
+
+    segments : (N, P, 2, 3) world metres (only the moved parts are read); moved_parts : (P,) bool,
+    disjoint from ``base.parts``. Equal to :func:`sigma` with ``active_parts = base.parts | moved_parts``
+    (up to rounding), at the cost of drawing the moved parts only.
+    """
+    if not isinstance(roi, RegionOfInterest) or not isinstance(base, RenderedBase):
+        raise ValueError(f"Expected a RegionOfInterest and a RenderedBase, got {type(roi).__name__} and {type(base).__name__}")
+    _check_params(params)
+    segs, rad, moved = _check_hypotheses(segments, radii, moved_parts, batched=True)
+    if moved.shape != base.parts.shape or (moved & base.parts).any():
+        raise ValueError(f"Expected moved_parts disjoint from the base's parts {np.flatnonzero(base.parts).tolist()}, "
+                         f"got {np.flatnonzero(moved).tolist()}")
+    index = np.asarray(base_index)
+    if index.shape != (segs.shape[0],) or not np.issubdtype(index.dtype, np.integer) or \
+            (index.size and not 0 <= index.min() <= index.max() < base.sigma.size):
+        raise ValueError(f"Expected base_index (N,) = ({segs.shape[0]},) integers in 0..{base.sigma.size - 1}, got {index!r}")
+    out = np.empty(segs.shape[0])
+    _over_base_kernel(_world(segs), roi.camera.T_camera_world, rad, moved, np.ascontiguousarray(index, dtype=np.int64), base.box, base.zbuf,
+                      base.sigma, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m, roi.silhouette, 1.0 / params.D_m,
+                      params.f_mismatch ** 2, bool(params.soft_silhouette), out)
     return out
 
 
@@ -401,7 +520,7 @@ def render(roi: RegionOfInterest, segments, radii, active_parts=None) -> np.ndar
         raise ValueError(f"Expected roi of type RegionOfInterest, got {type(roi).__name__}")
     segs, rad, active = _check_hypotheses(segments, radii, active_parts, batched=False)
     out = np.empty(roi.shape)
-    _render_kernel(_to_camera(roi, segs), rad, active, roi.rays, roi.x_bounds, roi.y_bounds, out)
+    _render_kernel(_world(segs), roi.camera.T_camera_world, rad, active, roi.rays, roi.x_bounds, roi.y_bounds, out)
     return out
 
 
@@ -438,6 +557,15 @@ class Likelihood:
     def sigma(self, segments, radii, active_parts=None) -> np.ndarray:
         """``(N,)`` sigma summed over the cameras, for ``segments : (N, P, 2, 3)`` world metres."""
         return sum(sigma(roi, segments, radii, active_parts, self.params) for roi in self.rois)
+
+    def render_bases(self, segments, radii, base_parts) -> tuple[RenderedBase, ...]:
+        """:func:`render_bases` on every camera."""
+        return tuple(render_bases(roi, segments, radii, base_parts, self.params) for roi in self.rois)
+
+    def sigma_over(self, bases, base_index, segments, radii, moved_parts) -> np.ndarray:
+        """``(N,)`` :func:`sigma_over_base` summed over the cameras (``bases`` from :meth:`render_bases`)."""
+        return sum(sigma_over_base(roi, base, base_index, segments, radii, moved_parts, self.params)
+                   for roi, base in zip(self.rois, bases))
 
     def log_likelihood(self, segments, radii, active_parts=None, beta: float = 1.0) -> np.ndarray:
         """``(N,)`` ``-beta * sigma``."""

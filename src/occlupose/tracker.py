@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import (N_DOF, N_PARTS, PART_DOFS, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics, neutral_pose,
-                   part_spheres)
+from .body import (N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
+                   neutral_pose, part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
@@ -92,6 +92,59 @@ def _state_model() -> StateModel:
     return StateModel(DIFFUSION, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1])
 
 
+def _moved_parts(dofs) -> np.ndarray:
+    """(N_PARTS,) bool: the parts that move when ``dofs`` change (their own joint's or an ancestor's)."""
+    own = np.array([bool(set(PART_DOFS[p]) & set(np.asarray(dofs).tolist())) for p in range(N_PARTS)])
+    moved = own.copy()
+    for p in range(N_PARTS):  # parents come first in the part order
+        if PART_PARENT[p] >= 0 and moved[PART_PARENT[p]]:
+            moved[p] = True
+    return moved
+
+
+class _Scorer:
+    """One person's ``log_weight`` for one frame: ``-sigma`` (III-C.2) minus the pose prior.
+
+    Partitioned searches move a few parts at a time; the other visible parts keep each particle's
+    values through the partition's layers (resampling only copies particles). Those fixed parts are
+    drawn once per distinct particle (:meth:`Likelihood.render_bases`) and every layer draws only the
+    moving parts over them (:meth:`Likelihood.sigma_over`): the same sigma, several times faster.
+    """
+
+    def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float):
+        self.likelihood, self.shape, self.radii = likelihood, shape, shape.radii()
+        self.visible, self.prior = visible, prior
+        self._dofs_key, self._bases, self._keys = None, None, {}
+
+    def __call__(self, particles: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        segments = forward_kinematics(particles, self.shape).segments
+        moved = _moved_parts(dofs) & self.visible
+        fixed = self.visible & ~moved
+        if not fixed.any() or not moved.any():
+            fit = self.likelihood.sigma(segments, self.radii, self.visible)
+        else:
+            fit = self.likelihood.sigma_over(*self._bases_for(particles, segments, dofs, fixed), segments, self.radii, moved)
+        # our addition: limbs that draw no pixel (hidden behind the person's own body) cost nothing
+        # in the paper's sigma and drift to extreme angles; a weak prior keeps them sane
+        return -fit - self.prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
+
+    def _bases_for(self, particles, segments, dofs, fixed):
+        """The bases (fixed parts of each distinct particle) and each particle's base index."""
+        # the fixed parts' segments depend on their own DOFs only (their ancestors are fixed too);
+        # hidden parts' columns are not resampled, so they must not enter the key
+        own = sorted(d for p in np.flatnonzero(fixed) for d in PART_DOFS[p])
+        keys = [row.tobytes() for row in np.ascontiguousarray(particles[:, own])]
+        dofs_key = np.asarray(dofs).tobytes()
+        if dofs_key != self._dofs_key or any(k not in self._keys for k in keys):
+            first = {}
+            for n, k in enumerate(keys):
+                first.setdefault(k, n)
+            self._keys = {k: i for i, k in enumerate(first)}
+            self._bases = self.likelihood.render_bases(segments[list(first.values())], self.radii, fixed)
+            self._dofs_key = dofs_key
+        return self._bases, np.array([self._keys[k] for k in keys], dtype=np.int64)
+
+
 class PersonTracker:
     """The body model and its particle filter for one label."""
 
@@ -125,7 +178,6 @@ class PersonTracker:
         self.confidence = 0.0
 
     def step(self, label: Label, grid, depth_m: dict, masks: dict, rng) -> PersonEstimate:
-        radii = self.shape.radii()
         delta = np.zeros(3)
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
@@ -143,16 +195,7 @@ class PersonTracker:
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
-            shape = self.shape
-
-            prior = self.config.pose_prior
-
-            def log_weight(particles, dofs):
-                fit = likelihood.sigma(forward_kinematics(particles, shape).segments, radii, state.visible)
-                # our addition: limbs that draw no pixel (hidden behind the person's own body) cost
-                # nothing in the paper's sigma and drift to extreme angles; a weak prior keeps them sane
-                return -fit - prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
-
+            log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior)
             active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
