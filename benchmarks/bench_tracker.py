@@ -46,10 +46,10 @@ def main() -> None:
     print("| method | stage 1 | stage 2 | stage 3 | total | fps |")
     print("|---|---|---|---|---|---|")
     for method in args.methods:
-        warm = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0)
+        warm = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0, fps=reader.info.fps)
         for frame in frames[:20]:
             warm.step(frame.depth_m, frame.index)
-        tracker = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0)
+        tracker = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0, fps=reader.info.fps)
         stages, totals = [], []
         for frame in frames:
             t0 = time.perf_counter()

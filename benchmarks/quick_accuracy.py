@@ -23,7 +23,7 @@ from occlupose.tracker import Tracker, TrackerConfig
 def errors(folder: Path, method: str, seed: int) -> np.ndarray:
     reader = open_sequence(folder)
     truth = reader.groundtruth()
-    tracker = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=seed)
+    tracker = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=seed, fps=reader.info.fps)
     out = []
     for frame in reader:
         estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)

@@ -36,7 +36,7 @@ def test_values_are_applied(tmp_path):
     ("[hmm]\ndelta = 0.1\n", r"\[hmm\]: unknown key 'delta'"),
     ("[hmm]\nalpha = 2.0\n", r"\[hmm\]: Expected alpha a probability"),
     ("[labelling]\nmin_cells = 'many'\n", r"\[labelling\]: 'min_cells' must be int, got str"),
-    ("[tracker]\nmethod = 'kalman'\n", r"'method' must be ours, apf or ps"),
+    ("[tracker]\nmethod = 'kalman'\n", r"\[tracker\]: Expected 'method' to be ours, apf or ps, got 'kalman'"),
     ("[camera]\nfx = 1\n", r"unknown section \[camera\]"),
     ("[occlusion]\nhidden_fraction = 1.5\n", r"\[occlusion\]: Expected hidden_fraction"),
 ])

@@ -308,3 +308,37 @@ def test_beta_kernel_matches_its_numpy_twin(seed):
     lw[rng.random(lw.size) < 0.2] = -np.inf
     for target in (0.1, 0.5, 0.9):
         assert anneal_beta(lw, target) == pytest.approx(naive.anneal_beta(lw, target), rel=1e-9, abs=1e-12)
+
+
+def test_a_periodic_yaw_wraps_and_averages_on_the_circle():
+    """A body facing -x has yaw particles on both sides of pi: clipping would pile them at the limit
+    and a plain mean of +3.1 and -3.1 would face +x."""
+    model = StateModel(np.full(25, 0.05), PARTITIONS, np.full(25, -1.0), np.full(25, 1.0), periodic=(3,))
+    assert model.lower[3] == -np.pi and model.upper[3] == np.pi
+    x = np.zeros((400, 25))
+    x[:, 3] = np.pi - 0.01
+    moved = model.propagate(x, np.array([3]), np.full(25, 0.1), np.random.default_rng(0))
+    assert (moved[:, 3] < 0).mean() > 0.3 and np.all(np.abs(moved[:, 3]) <= np.pi)  # wrapped, not clipped at pi
+    assert abs(np.cos(model.mean(moved)[3] - np.pi)) > 0.99  # the circular mean faces -x
+    x[:, 0] = 5.0
+    assert model.limit(x)[0, 0] == 1.0  # the others are still clipped
+    with pytest.raises(ValueError, match="periodic"):
+        StateModel(np.full(25, 0.05), PARTITIONS, periodic=(25,))
+
+
+def test_a_filter_tracks_a_yaw_across_pi():
+    model = StateModel(np.full(25, 0.05), PARTITIONS, periodic=(3,))
+    target = np.zeros(25)
+    target[3] = -np.pi + 0.05
+
+    def around(x, dofs):
+        return -50.0 * ((1 - np.cos(x[:, 3] - target[3])) + np.sum((x[:, 4:] - target[4:]) ** 2, axis=1) + np.sum(x[:, :3] ** 2, axis=1))
+
+    pf = ParticleFilter(model, APF(200, 5))
+    start = np.zeros(25)
+    start[3] = np.pi - 0.1  # 0.15 rad away, across the cut
+    rng = np.random.default_rng(2)
+    pf.init(start, np.full(25, 0.02), rng)
+    for _ in range(6):
+        estimate = pf.step(around, rng)
+    assert np.cos(estimate.mean[3] - target[3]) > np.cos(0.05)

@@ -104,7 +104,7 @@ def test_cli_track_writes_one_json_line_per_frame(tmp_path, capsys):
     from occlupose.sim.simulate import simulate
 
     scenario = parse_scenario({
-        "name": "w", "duration_s": 0.5, "seed": 1, "room": {"size_m": [6.0, 5.0, 2.8]},
+        "name": "w", "duration_s": 1.0, "seed": 1, "room": {"size_m": [6.0, 5.0, 2.8]},
         "cameras": [{"name": "kinect", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}],
         "people": [{"segments": [{"motion": "walk", "position_m": [2.0, 3.2], "params": {"path_m": [[0, 0], [2.0, 0]]}}]}],
     })
@@ -112,8 +112,48 @@ def test_cli_track_writes_one_json_line_per_frame(tmp_path, capsys):
     out = tmp_path / "poses.jsonl"
     assert main(["track", str(seq), "--out", str(out), "--particles", "30", "--layers", "2", "--quiet"]) == 0
     lines = [json.loads(line) for line in out.read_text().splitlines()]
-    assert [line["frame"] for line in lines] == list(range(15))
+    assert [line["frame"] for line in lines] == list(range(30))
     tracked = [p for line in lines for p in line["people"]]
     assert tracked and len(tracked[-1]["joints"]) == 15 and len(tracked[-1]["pose"]) == 25
     assert "fps" in capsys.readouterr().out
     assert main(["track", str(seq), "--out", str(out), "--quiet"]) == 2  # no overwrite without --force
+
+
+def test_the_configuration_and_the_tracker_reject_bad_values():
+    import pytest
+
+    for bad in ({"min_person_cells": -1}, {"heading_prior": -1.0}, {"body_height_m": 3.0}, {"body_width_m": 0.05},
+                {"method": "kalman"}, {"floor_z_m": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrackerConfig(**bad)
+    with pytest.raises(ValueError, match="fps"):
+        Tracker([CAM], BOX, TrackerConfig(), fps=0.0)
+
+
+def _history(n, step_m, cells=400, top=1.8, across=0.55):
+    return [np.array([0.1 + i * step_m, 0.5, top, across, cells]) for i in range(n)]
+
+
+def test_the_walking_direction_uses_the_recording_frame_rate_and_formed_labels_only():
+    at_30 = Tracker([CAM], BOX, TrackerConfig(), fps=30.0)
+    at_5 = Tracker([CAM], BOX, TrackerConfig(), fps=5.0)
+    walking = _history(6, 0.03)  # 3 cm a frame: 0.9 m/s at 30 fps, 0.15 m/s at 5 fps
+    assert at_30._heading(walking) == pytest_approx(0.0)
+    assert at_5._heading(walking) is None  # too slow to tell at 5 fps
+    forming = _history(6, 0.03, cells=50)  # a label still growing is not a walking person yet
+    assert at_30._heading(forming) is None
+
+
+def pytest_approx(value):
+    import pytest
+
+    return pytest.approx(value, abs=1e-9)
+
+
+def test_the_body_is_sized_from_the_label_unless_configured():
+    tracker = Tracker([CAM], BOX, TrackerConfig())
+    rows = _history(5, 0.0, top=1.80, across=0.52) + _history(1, 0.0, cells=50, top=0.9, across=0.2)  # one forming frame
+    shape = tracker._body(rows)
+    assert shape == BodyShape.from_dimensions(1.80 + 0.025, 0.52 - 0.10)
+    fixed = Tracker([CAM], BOX, TrackerConfig(body_height_m=1.6, body_width_m=0.4))._body(rows)
+    assert fixed == BodyShape.from_dimensions(1.6, 0.4)

@@ -41,7 +41,11 @@ COMMENTS = {
     "tracker": {"method": "ours, apf or ps", "n_particles": "particles (0 = the method's paper setting)",
                 "n_layers": "annealing layers (0 = the method's paper setting)", "min_person_cells": "smallest label taken for a person",
                 "reinit_after_frames": "frames paused before restarting from the label", "hold_still_people": "keep a tracked body's cells moving",
-                "occlusion_handling": "estimate only visible parts (default: for ours only)", "pose_prior": "weight of the rest-pose prior on limbs"},
+                "occlusion_handling": "estimate only visible parts (default: for ours only)", "pose_prior": "weight of the rest-pose prior on limbs",
+                "heading_prior": "weight of the prior that a walking person faces where they walk",
+                "body_height_m": "body height, m (0 = from the label's top in the first frames)",
+                "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
+                "floor_z_m": "height of the floor in the world frame, m"},
 }
 _SECTIONS = {"hmm": HMMParams, "observation": ObservationParams, "labelling": LabellingParams, "likelihood": LikelihoodParams,
              "occlusion": OcclusionParams}
@@ -79,13 +83,11 @@ def config_from_dict(data: dict) -> TrackerConfig:
     built = {name: _build(cls, data.get(name, {}), name) for name, cls in _SECTIONS.items()}
     grid = _build(GridConfig, {**data.get("grid", {}), "hmm": built["hmm"], "observation": built["observation"]}, "grid")
     tracker = dict(data.get("tracker", {}))
-    for key in ("n_particles", "n_layers"):
+    for key in ("n_particles", "n_layers", "body_height_m", "body_width_m"):
         if tracker.get(key) == 0:
             tracker[key] = None
     skip = ("grid", "labelling", "likelihood", "occlusion")
     config = _build(TrackerConfig, tracker, "tracker", skip)
-    if config.method not in ("ours", "apf", "ps"):
-        raise ConfigError(f"[tracker]: 'method' must be ours, apf or ps, got {config.method!r}")
     try:
         config.filter_settings()
     except ValueError as exc:
@@ -124,7 +126,7 @@ def defaults_toml() -> str:
         for key, comment in comments.items():
             value = getattr(objects[section], key)
             if value is None:
-                value = 0 if key in ("n_particles", "n_layers") else None
+                value = 0 if key in ("n_particles", "n_layers", "body_height_m", "body_width_m") else None
             text = f"# {key} = (unset)" if value is None else f"{key} = {_toml(value)}"
             lines.append(f"{text:<44} # {comment}")
     return "\n".join(lines) + "\n"

@@ -75,12 +75,15 @@ class StateModel:
     sigma : (dim,) float, diffusion standard deviation per DOF (state units, metres or radians).
     partitions : ((name, dofs), ...) in kinematic order (root first); disjoint, covering 0..dim-1.
     lower, upper : (dim,) float or None, limits per DOF, applied by clipping after diffusion.
+    periodic : DOF indices that are angles on a circle (a yaw): wrapped into [-pi, pi) instead of
+        clipped, and averaged on the circle (a body facing -x has particles on both sides of pi).
     """
 
     sigma: np.ndarray
     partitions: tuple[tuple[str, np.ndarray], ...]
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
+    periodic: tuple[int, ...] = ()
 
     def __post_init__(self):
         sigma = np.array(self.sigma, dtype=float)
@@ -99,6 +102,11 @@ class StateModel:
         if (np.isnan(lower) | np.isnan(upper) | (lower > upper)).any():
             bad = int(np.flatnonzero(~(lower <= upper))[0])
             raise ValueError(f"Expected lower <= upper for every DOF, got lower={lower[bad]}, upper={upper[bad]} at DOF {bad}")
+        periodic = tuple(sorted({int(i) for i in self.periodic}))
+        if any(not 0 <= i < dim for i in periodic):
+            raise ValueError(f"Expected periodic DOF indices in 0..{dim - 1}, got {self.periodic!r}")
+        lower[list(periodic)], upper[list(periodic)] = -np.pi, np.pi
+        object.__setattr__(self, "periodic", periodic)
         for name, value in (("sigma", sigma), ("partitions", parts), ("lower", lower), ("upper", upper)):
             object.__setattr__(self, name, _frozen(value) if isinstance(value, np.ndarray) else value)
 
@@ -119,12 +127,27 @@ class StateModel:
         parts = [(name, dofs[np.isin(dofs, active)]) for name, dofs in self.partitions]
         return [(name, dofs) for name, dofs in parts if dofs.size]
 
+    def limit(self, x: np.ndarray) -> np.ndarray:
+        """States ``(..., dim)`` into the limits: periodic DOFs wrapped into [-pi, pi), the others clipped."""
+        out = np.clip(x, self.lower, self.upper)
+        for i in self.periodic:
+            out[..., i] = (x[..., i] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
     def propagate(self, particles: np.ndarray, dofs: np.ndarray, std: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """``x + B`` on the columns ``dofs`` only, ``B ~ N(0, diag(std[dofs]**2))``, clipped; a new array."""
+        """``x + B`` on the columns ``dofs`` only, ``B ~ N(0, diag(std[dofs]**2))``, limited; a new array."""
         moved = particles.copy()
         noise = rng.standard_normal((particles.shape[0], dofs.size)) * std[dofs]
-        moved[:, dofs] = np.clip(particles[:, dofs] + noise, self.lower[dofs], self.upper[dofs])
-        return moved
+        moved[:, dofs] += noise
+        return self.limit(moved) if dofs.size else moved
+
+    def mean(self, particles: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """The (weighted) mean state ``(dim,)``: periodic DOFs averaged on the circle."""
+        w = np.full(particles.shape[0], 1.0 / particles.shape[0]) if weights is None else weights
+        mean = w @ particles
+        for i in self.periodic:
+            mean[i] = np.arctan2(w @ np.sin(particles[:, i]), w @ np.cos(particles[:, i]))
+        return self.limit(mean)
 
 
 # ----------------------------------------------------------------------------------------------- plans
@@ -361,13 +384,13 @@ class ParticleFilter:
         if not (np.isfinite(mean).all() and np.isfinite(spread).all() and (spread >= 0).all()):
             raise ValueError(f"Expected finite mean and finite spread >= 0, got mean={mean}, spread={spread}")
         x = mean + spread * rng.standard_normal((self.settings.n_particles, self.model.dim))
-        self._particles = _frozen(np.clip(x, self.model.lower, self.model.upper))
+        self._particles = _frozen(self.model.limit(x))
 
     def translate(self, dofs, delta) -> None:
         """Move every particle by ``delta`` on ``dofs`` (e.g. the root following its label)."""
         x = self.particles.copy()
         x[:, list(dofs)] += np.asarray(delta, dtype=np.float64)
-        self._particles = _frozen(np.clip(x, self.model.lower, self.model.upper))
+        self._particles = _frozen(self.model.limit(x))
 
     def step(self, log_weight: LogWeight, rng: np.random.Generator, active=None, widen=None) -> FilterEstimate:
         """One frame. active : (k,) DOF indices estimated (None: all; see :meth:`StateModel.dofs`);
@@ -382,9 +405,8 @@ class ParticleFilter:
             fit += float(np.sum(w * np.where(w > 0, lw, 0.0)))
             n_evaluations += stage.n_layers * x.shape[0]
         self._particles = _frozen(x)
-        mean = x.mean(axis=0)
-        mean[active] = w @ xw[:, active]
-        mean = np.clip(mean, self.model.lower, self.model.upper)  # a convex combination, but for rounding
+        mean = self.model.mean(x)
+        mean[active] = self.model.mean(xw, w)[active]
         return FilterEstimate(_frozen(mean), _frozen(xw), _frozen(w), _frozen(lw), survival_rate(w), fit, n_evaluations)
 
     def _active(self, active) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import (N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
+from .body import (N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
                    neutral_pose, part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import GridBox, GridConfig
@@ -27,6 +27,10 @@ __all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", 
 
 #: The DOFs of the head, shoulders, elbows, hips and knees (angles relative to the parent part).
 LIMB_DOFS = np.arange(6, N_DOF)
+#: The width one arm at the side adds to a label's width (m), for the shoulder breadth.
+ARM_WIDTH_M = 0.05
+#: Frames facing more than 120 degrees away from the walking direction before the body is turned round.
+TURNED_FRAMES = 5
 #: Frames of label centres used to tell a walking direction.
 HEADING_FRAMES = 6
 
@@ -51,6 +55,26 @@ class TrackerConfig:
     hold_still_people: bool = True
     occlusion_handling: bool | None = None  # None: on for "ours", off for the baselines "apf" and "ps" (as in the paper)
     pose_prior: float = 5.0  # weight of the soft prior towards a rest pose on the limb angles (0 = the paper)
+    heading_prior: float = 20.0  # weight of the prior that a walking person faces where they walk (0 = the paper)
+    body_height_m: float | None = None  # None: estimated from the label's top over the first frames
+    body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
+    floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
+
+    def __post_init__(self):
+        for name in ("min_person_cells", "reinit_after_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
+        for name in ("pose_prior", "heading_prior", "floor_z_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
+                raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
+        if self.body_height_m is not None and not (isinstance(self.body_height_m, (int, float)) and 1.0 <= self.body_height_m <= 2.3):
+            raise ValueError(f"Expected body_height_m between 1.0 and 2.3 metres or None, got {self.body_height_m!r}")
+        if self.body_width_m is not None and not (isinstance(self.body_width_m, (int, float)) and 0.2 <= self.body_width_m <= 0.8):
+            raise ValueError(f"Expected body_width_m (shoulder breadth) between 0.2 and 0.8 metres or None, got {self.body_width_m!r}")
+        if self.method not in ("ours", "apf", "ps"):
+            raise ValueError(f"Expected 'method' to be ours, apf or ps, got {self.method!r}")
 
     @property
     def handles_occlusion(self) -> bool:
@@ -89,7 +113,7 @@ class FrameEstimate:
 def _state_model() -> StateModel:
     order = ("torso", "head", "left_arm", "right_arm", "left_leg", "right_leg")
     partitions = tuple((name, np.array(PARTITION_DOFS[name])) for name in order)
-    return StateModel(DIFFUSION, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1])
+    return StateModel(DIFFUSION, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1], PERIODIC_DOFS)
 
 
 def _moved_parts(dofs) -> np.ndarray:
@@ -111,9 +135,11 @@ class _Scorer:
     moving parts over them (:meth:`Likelihood.sigma_over`): the same sigma, several times faster.
     """
 
-    def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float):
+    def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float,
+                 heading: float | None = None, heading_prior: float = 0.0):
         self.likelihood, self.shape, self.radii = likelihood, shape, shape.radii()
         self.visible, self.prior = visible, prior
+        self.heading, self.heading_prior = heading, heading_prior
         self._dofs_key, self._bases, self._keys = None, None, {}
 
     def __call__(self, particles: np.ndarray, dofs: np.ndarray) -> np.ndarray:
@@ -124,9 +150,14 @@ class _Scorer:
             fit = self.likelihood.sigma(segments, self.radii, self.visible)
         else:
             fit = self.likelihood.sigma_over(*self._bases_for(particles, segments, dofs, fixed), segments, self.radii, moved)
-        # our addition: limbs that draw no pixel (hidden behind the person's own body) cost nothing
-        # in the paper's sigma and drift to extreme angles; a weak prior keeps them sane
-        return -fit - self.prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
+        # our additions: limbs that draw no pixel (hidden behind the person's own body) cost nothing
+        # in the paper's sigma and drift to extreme angles, a weak prior keeps them sane; the
+        # cylinders look the same from the front and the back, and a walking person faces where
+        # they walk, so while the label walks a prior on the yaw keeps the body from turning round
+        log_w = -fit - self.prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
+        if self.heading is not None and self.heading_prior > 0:
+            log_w = log_w - self.heading_prior * (1.0 - np.cos(particles[:, 3] - self.heading))
+        return log_w
 
     def _bases_for(self, particles, segments, dofs, fixed):
         """The bases (fixed parts of each distinct particle) and each particle's base index."""
@@ -148,17 +179,18 @@ class _Scorer:
 class PersonTracker:
     """The body model and its particle filter for one label."""
 
-    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None = None):
+    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None = None,
+                 shape: BodyShape | None = None):
         self.id, self.config, self.cameras = label.id, config, cameras
         self.heading = heading
+        self.shape = shape if shape is not None else BodyShape.from_dimensions(float(np.clip(
+            label.bbox_max_m[2] - config.floor_z_m + 0.03, 1.3, 2.1)))
         self._start(label, rng)
 
     def _start(self, label: Label, rng) -> None:
-        """Size the body from the label and place a standing pose at it, facing the cameras."""
+        """Place a standing pose at the label, facing where it walks (else the cameras)."""
         config, cameras = self.config, self.cameras
-        self.paused_frames = 0
-        height = float(np.clip(label.bbox_max_m[2] + 0.03, 1.3, 2.1))
-        self.shape = BodyShape.from_dimensions(height)
+        self.paused_frames = self.turned_frames = 0
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
         towards = eye[:2] - label.centre_m[:2]
         towards /= max(np.linalg.norm(towards), 1e-9)
@@ -167,7 +199,7 @@ class PersonTracker:
         root_xy = label.centre_m[:2] - self.shape.radii()[0, 0] * towards
         # facing: where the label walks to (people walk forwards), else the cameras
         yaw = self.heading if self.heading is not None else float(np.arctan2(towards[1], towards[0]))
-        pose = neutral_pose((root_xy[0], root_xy[1], self.shape.standing_pelvis_height_m), yaw)
+        pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
         self.filter = ParticleFilter(_state_model(), config.filter_settings())
         spread = DIFFUSION * 2.0
         spread[2] = 0.05
@@ -195,13 +227,20 @@ class PersonTracker:
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
-            log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior)
+            log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior, self.heading,
+                                 self.config.heading_prior)
             active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
                 widen[list(PART_DOFS[part])] = self.config.occlusion.widen
             estimate = self.filter.step(log_weight, rng, active=active, widen=widen)
             self.pose, self.confidence = np.array(estimate.mean), float(estimate.fit)
+            # our addition: the body faces away from where the label walks (front and back look
+            # alike); after TURNED_FRAMES such frames, start again facing the walking direction
+            turned = self.heading is not None and np.cos(self.pose[3] - self.heading) < -0.5
+            self.turned_frames = self.turned_frames + 1 if turned else 0
+            if self.turned_frames >= TURNED_FRAMES:
+                self._start(label, rng)
         joints = forward_kinematics(self.pose[None], self.shape).joints[0]
         return PersonEstimate(self.id, joints, joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused)
@@ -214,8 +253,12 @@ class PersonTracker:
 class Tracker:
     """Stages 1-3 over a stream of frames from fixed, calibrated cameras."""
 
-    def __init__(self, cameras, box: GridBox, config: TrackerConfig = TrackerConfig(), seed: int = 0):
-        self.config = config
+    def __init__(self, cameras, box: GridBox, config: TrackerConfig = TrackerConfig(), seed: int = 0, fps: float = 30.0):
+        if not isinstance(config, TrackerConfig):
+            raise ValueError(f"Expected config a TrackerConfig, got {type(config).__name__}")
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 10000:
+            raise ValueError(f"Expected fps in (0, 10000] (the recording's frame rate), got {fps!r}")
+        self.config, self.fps = config, float(fps)
         self.segmenter = Segmenter(cameras, box, config.grid, config.labelling)
         self.rng = np.random.default_rng(seed)
         self.people: dict[int, PersonTracker] = {}
@@ -228,12 +271,13 @@ class Tracker:
         estimates = []
         for label in labels.labels:
             history = self._centres.setdefault(label.id, [])
-            history.append(label.centre_m[:2].copy())
+            history.append(self._observe(label, grid.cameras))
             del history[:-HEADING_FRAMES]
-            if label.id not in self.people and (label.n_cells < self.config.min_person_cells or len(history) < HEADING_FRAMES):
-                continue  # not a person (yet): too small, or not seen long enough to tell where it walks
+            if label.id not in self.people and sum(row[4] >= self.config.min_person_cells for row in history) < HEADING_FRAMES:
+                continue  # not a person (yet): too small, or not seen big enough long enough to tell where it walks
             if label.id not in self.people:
-                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history))
+                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history),
+                                                      self._body(history))
             person = self.people[label.id]
             person.heading = self._heading(history)
             estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng))
@@ -248,13 +292,38 @@ class Tracker:
         seconds = {"stage1": seg.stage1_s, "stage2": seg.stage2_s, "stage3": time.perf_counter() - t0}
         return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
 
+    @staticmethod
+    def _observe(label: Label, cameras) -> np.ndarray:
+        """What the first frames tell of a label: (x, y) centre, top height, width across the cameras' view, cells."""
+        eye = np.mean([c.T_world_camera[:2, 3] for c in cameras], axis=0)
+        view = label.centre_m[:2] - eye
+        view /= max(np.linalg.norm(view), 1e-9)
+        extent = label.bbox_max_m[:2] - label.bbox_min_m[:2]
+        across = abs(extent[0] * view[1]) + abs(extent[1] * view[0])  # the box's extent across the line of sight
+        return np.array([label.centre_m[0], label.centre_m[1], label.bbox_max_m[2], across, label.n_cells])
+
+    def _body(self, history) -> BodyShape:
+        """The body: the configuration's dimensions, else the label's over the first frames in which it
+        is big enough to be a person: the median top above the floor plus half a cell, and the
+        median width across the line of sight less the arms at the sides (2 x 5 cm)."""
+        rows = np.array(history)
+        rows = rows[rows[:, 4] >= self.config.min_person_cells]
+        height = self.config.body_height_m
+        if height is None:
+            height = float(np.clip(np.median(rows[:, 2]) - self.config.floor_z_m + 0.5 * self.segmenter.grid.box.resolution_m,
+                                   1.3, 2.1))
+        width = self.config.body_width_m
+        if width is None:
+            width = float(np.clip(np.median(rows[:, 3]) - 2 * ARM_WIDTH_M, 0.2, 0.8))
+        return BodyShape.from_dimensions(height, width)
+
     def _heading(self, history) -> float | None:
         """Walking direction (yaw, rad) of a label over the last frames, or None below 0.3 m/s."""
-        if len(history) < HEADING_FRAMES:
+        rows = [row for row in history if row[4] >= self.config.min_person_cells]  # a label still forming moves oddly
+        if len(rows) < HEADING_FRAMES:
             return None
-        step = (history[-1] - history[0]) / (len(history) - 1)
-        fps = 30.0
-        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) * fps > 0.3 else None
+        step = (rows[-1][:2] - rows[0][:2]) / (len(rows) - 1)
+        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) * self.fps > 0.3 else None
 
     def run(self, frames):
         for frame in frames:
