@@ -27,8 +27,11 @@ def observation(eps, d, obs, res):
     return f, code
 
 
-def grid_update(q, box, cameras, depths, config):
-    """Dense NumPy forward step Q_t = Q_{t-1}^T A B_t for every cell; returns (q, state, vis, vis_per_camera)."""
+def grid_update(q, box, cameras, depths, config, seen=None, previous_state=None):
+    """Dense NumPy forward step Q_t = Q_{t-1}^T A B_t for every cell; returns (q, state, vis, vis_per_camera).
+
+    ``seen`` (shape) bool, updated in place: a cell no camera has seen yet keeps its posterior and
+    its ``previous_state`` (None: every cell counts as seen)."""
     shape = box.shape
     centres = box.cell_centres(np.indices(shape).reshape(3, -1).T)
     n = centres.shape[0]
@@ -58,6 +61,11 @@ def grid_update(q, box, cameras, depths, config):
     state = np.array([STATIC, MOVING, EMPTY], dtype=np.uint8)[np.argmax(new, axis=1)]
     codes = np.stack(codes)
     vis = np.where((codes == VISIBLE).any(0), VISIBLE, np.where((codes == HIDDEN).any(0), HIDDEN, UNKNOWN)).astype(np.uint8)
+    if seen is not None:
+        seen |= vis == VISIBLE
+        keep = ~seen.ravel()
+        new[keep] = q.reshape(-1, 3)[keep]
+        state[keep] = previous_state.ravel()[keep]
     return new.reshape(shape + (3,)), state.reshape(shape), vis, codes
 
 
@@ -126,7 +134,7 @@ def hold_moving(q, state, box, centres, radii, floor, moving, static, empty):
         return 0
     cells = np.unique(np.concatenate(cells), axis=0)
     v = q[cells[:, 0], cells[:, 1], cells[:, 2]]
-    held = (v[:, static] + v[:, moving] > v[:, empty]) & (v[:, moving] >= v[:, static])
+    held = (v[:, static] + v[:, moving] > v[:, empty]) & (v[:, moving] > v[:, static])
     cells, v = cells[held], v[held]
     changed = int(np.count_nonzero(v[:, static] > floor))
     v[:, moving] += v[:, static] - floor

@@ -146,9 +146,27 @@ def test_no_reading_and_outside_the_image_are_unknown():
     assert grid.visibility[cell_at(grid, (1.5, -0.2, 1.0))] == VISIBLE
     # beside the camera: outside the field of view (the grid's near end is wider than the image)
     assert grid.visibility[cell_at(grid, (0.55, 0.45, 1.0))] == UNKNOWN
-    # uninformative (f = 0.5): the posterior is the prior pushed through A, nothing more
-    expected = np.full(3, 1 / 3) @ HMMParams().transition_matrix
-    np.testing.assert_allclose(grid.posterior[cell_at(grid, (1.5, 0.2, 1.0))], expected, rtol=1e-6)
+    # never seen yet: the cell keeps its prior (our departure: nothing observed, nothing to forget)
+    np.testing.assert_allclose(grid.posterior[cell_at(grid, (1.5, 0.2, 1.0))], np.full(3, 1 / 3), rtol=1e-6)
+    # once seen, an uninformative frame (f = 0.5) pushes the posterior through A, nothing more
+    grid.update(wall_depth())
+    before = grid.posterior[cell_at(grid, (1.5, 0.2, 1.0))].astype(np.float64)
+    grid.update(depth)
+    expected = before @ HMMParams().transition_matrix
+    np.testing.assert_allclose(grid.posterior[cell_at(grid, (1.5, 0.2, 1.0))], expected / expected.sum(), rtol=1e-5)
+
+
+def test_background_revealed_after_being_hidden_since_the_start_is_static_at_once():
+    """A person standing in the first frame hides the wall; when they leave, the wall behind is seen
+    for the first time. Under the paper's update the hidden cells would have drifted towards M and
+    the revealed wall would be labelled "moving" for seconds (a phantom person)."""
+    grid = corridor_grid()
+    wall = cell_at(grid, (WALL_M, 0.0, 1.0))
+    for _ in range(200):
+        grid.update(with_patch(wall_depth(), 2.0))  # something at 2 m hides the wall's centre from frame 1
+    assert grid.visibility[wall] == HIDDEN
+    grid.update(wall_depth())  # it leaves
+    assert grid.state[wall] == STATIC
 
 
 def test_a_cell_a_person_walks_through_becomes_moving_then_empty():
@@ -294,10 +312,11 @@ def test_kernel_matches_the_dense_numpy_twin(seed):
     config = GridConfig()
     grid = OccupancyGrid(box, cams, config)
     q = np.full(box.shape + (3,), 1 / 3)
+    seen, state = np.zeros(box.shape, bool), np.asarray(grid.state).copy()
     for _ in range(4):
         depths = [np.where(rng.random(c.shape) < 0.1, 0.0, rng.uniform(1.0, 5.0, c.shape)).astype(np.float32) for c in cams]
         grid.update(depths)
-        q, state, vis, codes = naive.grid_update(q, box, cams, depths, config)
+        q, state, vis, codes = naive.grid_update(q, box, cams, depths, config, seen, state)
         np.testing.assert_allclose(grid.posterior, q, rtol=2e-4, atol=1e-6)
         q = grid.posterior.astype(np.float64)  # keep the two in lock-step despite float32 storage
         assert (grid.state != state).mean() < 1e-3

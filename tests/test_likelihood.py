@@ -423,3 +423,29 @@ def test_bad_observations_and_parameters_are_rejected(observed):
         LikelihoodParams(subsample=2.0)
     with pytest.raises(ValueError, match="params of type LikelihoodParams"):
         Likelihood(camera, depth, mask, params={"D_m": 0.1})
+
+
+def test_the_coarse_sigma_is_the_coarse_grid_scaled_to_the_fine_one(observed):
+    camera, depth, mask, seg, rad = observed
+    segs = seg[None] + np.random.default_rng(4).normal(0, 0.05, (6, 10, 1, 3))
+    like = Likelihood(camera, depth, mask, LikelihoodParams(subsample=4, coarse_subsample=8))
+    coarse = sigma(RegionOfInterest.from_observation(camera, depth, mask, 8), segs, rad)
+    np.testing.assert_allclose(like.coarse_sigma(segs, rad), 4.0 * coarse)
+    np.testing.assert_allclose(like.coarse_sigma(segs, rad), like.sigma(segs, rad), rtol=0.25)  # about the same scale
+    same = Likelihood(camera, depth, mask, LikelihoodParams(subsample=4, coarse_subsample=4))
+    np.testing.assert_array_equal(same.coarse_sigma(segs, rad), same.sigma(segs, rad))
+
+
+@pytest.mark.parametrize("wall_m, charged", [(2.0, False), (2.95, True), (4.0, True)])
+def test_occlusion_aware_pixels_behind_a_nearer_surface_cost_nothing(wall_m, charged):
+    """A part rendered where the measured surface lies more than D in front of it is hidden there."""
+    camera = kinect()
+    seg = np.array([[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]])  # one sphere, 3 m from the camera
+    rad = np.array([[0.1, 0.1]])
+    depth = np.full(camera.shape, wall_m)
+    mask = np.zeros(camera.shape, bool)  # the person's label holds none of it
+    paper = sigma(RegionOfInterest.from_observation(camera, depth, mask, 4), seg[None], rad)[0]
+    ours = sigma(RegionOfInterest.from_observation(camera, depth, mask, 4), seg[None], rad,
+                 params=LikelihoodParams(occlusion_aware=True))[0]
+    assert paper > 50  # every rendered pixel is a mismatch in the paper's function
+    assert ours == (paper if charged else 0.0)

@@ -155,5 +155,7 @@ def test_the_body_is_sized_from_the_label_unless_configured():
     rows = _history(5, 0.0, top=1.80, across=0.52) + _history(1, 0.0, cells=50, top=0.9, across=0.2)  # one forming frame
     shape = tracker._body(rows)
     assert shape == BodyShape.from_dimensions(1.80 + 0.025, 0.52 - 0.10)
+    wide = tracker._body(_history(6, 0.0, top=1.80, across=1.2))  # a walking label, widened by the stride
+    assert wide == BodyShape.from_dimensions(1.825, 1.15 * 0.259 * 1.825)
     fixed = Tracker([CAM], BOX, TrackerConfig(body_height_m=1.6, body_width_m=0.4))._body(rows)
     assert fixed == BodyShape.from_dimensions(1.6, 0.4)

@@ -199,7 +199,7 @@ def pack_cameras(cameras) -> np.ndarray:
 
 
 @njit_parallel
-def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, trans, obs, floor, m_stats):
+def _update_kernel(q, state, seen, vis_cam, vis, origin, res, cams, sizes, depths, trans, obs, floor, m_stats):
     """One forward step of every cell's HMM; see the module docstring. Also fills ``m_stats``.
 
     q : (nx, ny, nz, 3) float32, updated in place; state, vis : (nx, ny, nz) uint8;
@@ -280,6 +280,10 @@ def _update_kernel(q, state, vis_cam, vis, origin, res, cams, sizes, depths, tra
                     like_emp *= 1.0 - f
                 if n_cam > 1:
                     vis[ix, iy, iz] = VISIBLE if any_visible else (HIDDEN if any_hidden else UNKNOWN)
+                if seen[ix, iy, iz] == 0:
+                    if not any_visible:
+                        continue  # never observed yet: keep the prior (there is nothing to forget)
+                    seen[ix, iy, iz] = 1
                 po = q[ix, iy, iz, 0]
                 pm = q[ix, iy, iz, 1]
                 pe = q[ix, iy, iz, 2]
@@ -330,7 +334,7 @@ def _hold_kernel(q, state, origin, res, centres, radii, floor):
                     if dx * dx + dy * dy + dz * dz > reach * reach:
                         continue
                     po, pm, pe = q[i, j, k, 0], q[i, j, k, 1], q[i, j, k, 2]
-                    if po + pm > pe and pm >= po:
+                    if po + pm > pe and pm > po:
                         if po > fl:
                             changed += 1
                         q[i, j, k, 1] = pm + (po - fl)
@@ -360,6 +364,7 @@ class OccupancyGrid:
         shape = box.shape
         self._q = np.empty(shape + (3,), dtype=np.float32)
         self._q[...] = np.asarray(config.initial, dtype=np.float32)
+        self._seen = np.zeros(shape, dtype=np.uint8)  # 1 once any camera has seen the cell
         self._state = np.full(shape, EMPTY, dtype=np.uint8)
         self._vis_cam = np.zeros((len(cameras),) + shape, dtype=np.uint8)
         # With one camera the combined visibility is that camera's: the kernel skips the copy.
@@ -388,7 +393,7 @@ class OccupancyGrid:
             for c, (camera, image) in enumerate(zip(self.cameras, images)):
                 h, w = camera.shape
                 depths[c, :h, :w] = image
-        _update_kernel(self._q, self._state, self._vis_cam, self._vis, self._origin, self.box.resolution_m,
+        _update_kernel(self._q, self._state, self._seen, self._vis_cam, self._vis, self._origin, self.box.resolution_m,
                        self._cams, self._sizes, depths, self._trans, self._obs, self.config.floor, self._m_stats)
         self.frames_seen += 1
 
@@ -420,7 +425,7 @@ class OccupancyGrid:
         A person the tracker explains (its body's spheres, ``centres_m : (K, 3)``, ``radii_m : (K,)``)
         would otherwise turn static after psi's ~2.5 s of keeping still. For each cell inside a
         sphere that is occupied (p(O) + p(M) > p(E)) and still more moving than static
-        (p(M) >= p(O)), the static mass moves to M. Cells that are already static (the couch the
+        (p(M) > p(O)), the static mass moves to M. Cells that are already static (the couch the
         person sits on, a wall an arm of the model strays into) are left alone: holding them would
         turn background into "moving" cells, seed a phantom label, and a phantom tracked person
         would hold its own cells for ever. Returns the number of cells whose static mass moved

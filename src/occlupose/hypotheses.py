@@ -76,23 +76,38 @@ class LikelihoodParams:
     soft_silhouette : our extension (off = the paper): a rendered pixel outside the label's mask whose
         measured depth lies within D of the rendered surface scores f1 instead of the mismatch
         penalty, so a label that lost the cells of a still body part does not push the body away.
+    coarse_subsample : our extension for speed: the pixel stride of :meth:`Likelihood.coarse_sigma`,
+        which the tracker uses for searches that move the whole body at once (the torso partition),
+        where large parts decide; its sigma is scaled by ``(coarse_subsample / subsample)**2`` so it
+        stays comparable. Equal to ``subsample``: off.
+    occlusion_aware : our extension (off = the paper): a rendered pixel outside the mask whose
+        measured surface lies more than D in front of the rendered one (a couch before the legs)
+        costs nothing: the model is hidden there, the pixel cannot tell. Part-level occlusion
+        handling (III-D) drops parts the grid says are hidden; this covers the pixels of parts it
+        keeps, and the model's errors in depth it cannot see.
     """
 
     D_m: float = 0.10
     f_mismatch: float = 1.0
     subsample: int = 4
     soft_silhouette: bool = False
+    coarse_subsample: int = 4
+    occlusion_aware: bool = False
 
     def __post_init__(self):
+        for name in ("soft_silhouette", "occlusion_aware"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"Expected {name} true or false, got {getattr(self, name)!r}")
         for name in ("D_m", "f_mismatch"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"Expected {name} a finite number >= 0, got {value!r}")
         if self.D_m <= 0:
             raise ValueError(f"Expected D_m > 0 (metres), got {self.D_m!r}")
-        s = self.subsample
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 1 <= s <= 64:
-            raise ValueError(f"Expected subsample an integer in 1..64 (pixels), got {s!r}")
+        for name in ("subsample", "coarse_subsample"):
+            s = getattr(self, name)
+            if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 1 <= s <= 64:
+                raise ValueError(f"Expected {name} an integer in 1..64 (pixels), got {s!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +123,8 @@ class RegionOfInterest:
     rays : (nv, nu, 2) float64, undistorted normalised coordinates (x/z, y/z) of the sampled pixels.
     depth_m : (nv, nu) float64 observed z-depth (metres, 0 = no reading).
     silhouette : (nv, nu) bool, the mask where the depth has a reading.
+    soft_ok : (nv, nu) bool, where ``soft_silhouette`` may count a depth match outside the mask
+        (the tracker excludes the static background: a body must not be rewarded for lying on the couch).
     box : (4,) int64 ``(row0, row1, col0, col1)``, half-open grid box of the silhouette (all 0 if empty).
     x_bounds : (nu, 2) and y_bounds : (nv, 2), min and max of the rays' x per column and y per row
         (used to cull parts).
@@ -120,13 +137,15 @@ class RegionOfInterest:
     rays: np.ndarray
     depth_m: np.ndarray
     silhouette: np.ndarray
+    soft_ok: np.ndarray
     box: np.ndarray
     x_bounds: np.ndarray
     y_bounds: np.ndarray
 
     @classmethod
-    def from_observation(cls, camera: Camera, depth_m, mask, subsample: int = 4) -> "RegionOfInterest":
-        """Sample ``depth_m : (H, W)`` (metres, 0 = no reading) and ``mask : (H, W) bool`` every ``subsample`` pixels."""
+    def from_observation(cls, camera: Camera, depth_m, mask, subsample: int = 4, soft_ok=None) -> "RegionOfInterest":
+        """Sample ``depth_m : (H, W)`` (metres, 0 = no reading), ``mask : (H, W) bool`` and ``soft_ok :
+        (H, W) bool`` (None: everywhere) every ``subsample`` pixels."""
         if not isinstance(camera, Camera):
             raise ValueError(f"Expected camera of type Camera, got {type(camera).__name__}")
         LikelihoodParams(subsample=subsample)  # validates the stride
@@ -139,7 +158,14 @@ class RegionOfInterest:
         if mask.shape != camera.shape or mask.dtype != np.bool_:
             raise ValueError(f"Expected mask as a bool array of shape {camera.shape} for camera {camera.name!r}, "
                              f"got {mask.dtype} with shape {mask.shape}")
+        if soft_ok is None:
+            soft_ok = np.ones(camera.shape, dtype=np.bool_)
+        soft_ok = np.asarray(soft_ok)
+        if soft_ok.shape != camera.shape or soft_ok.dtype != np.bool_:
+            raise ValueError(f"Expected soft_ok as a bool array of shape {camera.shape} for camera {camera.name!r}, "
+                             f"got {soft_ok.dtype} with shape {soft_ok.shape}")
         s = int(subsample)
+        soft_ok = np.ascontiguousarray(soft_ok[::s, ::s])
         rays = np.ascontiguousarray(camera.ray_map[::s, ::s], dtype=np.float64)
         depth = np.ascontiguousarray(depth[::s, ::s], dtype=np.float64)
         silhouette = np.ascontiguousarray(mask[::s, ::s] & (depth > 0))
@@ -149,10 +175,10 @@ class RegionOfInterest:
         x_bounds = np.stack([rays[:, :, 0].min(axis=0) - pad, rays[:, :, 0].max(axis=0) + pad], axis=1)
         y_bounds = np.stack([rays[:, :, 1].min(axis=1) - pad, rays[:, :, 1].max(axis=1) + pad], axis=1)
         grid = (np.arange(0, camera.shape[1], s, dtype=np.int64), np.arange(0, camera.shape[0], s, dtype=np.int64))
-        arrays = (rays, depth, silhouette, box, x_bounds, y_bounds) + grid
+        arrays = (rays, depth, silhouette, soft_ok, box, x_bounds, y_bounds) + grid
         for array in arrays:
             array.setflags(write=False)
-        return cls(camera, s, grid[0], grid[1], rays, depth, silhouette, box, x_bounds, y_bounds)
+        return cls(camera, s, grid[0], grid[1], rays, depth, silhouette, soft_ok, box, x_bounds, y_bounds)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -286,9 +312,11 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
 
 
 @njit_serial
-def _pixel_score(z, observed, d, inv_d, mismatch, soft):
+def _pixel_score(z, observed, d, inv_d, mismatch, soft, occl):
     """f^2 of one pixel: rendered z-depth ``z`` (_FAR = no part), observed silhouette flag, measured depth ``d``."""
     if z < _HIT:
+        if not observed and occl and d > 0.0 and (z - d) * inv_d > 1.0:
+            return 0.0  # something stands in front of the model here: this pixel cannot tell
         if not observed and soft:
             observed = d > 0.0 and abs(z - d) * inv_d < 1.0
         if observed:
@@ -299,12 +327,13 @@ def _pixel_score(z, observed, d, inv_d, mismatch, soft):
 
 
 @njit_serial
-def _score(zbuf, row0, col0, depth, silhouette, inv_d, mismatch, soft):
+def _score(zbuf, row0, col0, depth, silhouette, soft_ok, inv_d, mismatch, soft, occl):
     """Sum of f^2 over the box; ``mismatch`` = f_mismatch^2."""
     total = 0.0
     for j in range(zbuf.shape[0]):
         for i in range(zbuf.shape[1]):
-            total += _pixel_score(zbuf[j, i], silhouette[j + row0, i + col0], depth[j + row0, i + col0], inv_d, mismatch, soft)
+            total += _pixel_score(zbuf[j, i], silhouette[j + row0, i + col0], depth[j + row0, i + col0], inv_d, mismatch,
+                                  soft and soft_ok[j + row0, i + col0], occl)
     return total
 
 
@@ -321,7 +350,7 @@ def _grow(box, rects):
 
 
 @njit_parallel
-def _sigma_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft, out):
+def _sigma_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d, mismatch, soft, occl, out):
     """sigma of each hypothesis ``segs : (N, P, 2, 3)`` (world, ``T`` = T_camera_world) into ``out : (N,)``."""
     n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
@@ -332,11 +361,11 @@ def _sigma_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silho
         _grow(box, rects)  # the box holding the observed silhouette and every part's rectangle
         zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
         _zbuffer(table, rects, rays, box[0], box[2], zbuf)
-        out[n] = _score(zbuf, box[0], box[2], depth, silhouette, inv_d, mismatch, soft)
+        out[n] = _score(zbuf, box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
 
 
 @njit_parallel
-def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, roi_box, inv_d, mismatch, soft):
+def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d, mismatch, soft, occl):
     """Render the ``active`` parts of each ``segs[b] : (P, 2, 3)`` (world, ``T`` = T_camera_world) into one box holding
     the observed silhouette and every part; returns ``(box, zbuf (B, h, w), sigma (B,))``."""
     n_base, n_parts = segs.shape[0], segs.shape[1]
@@ -351,13 +380,13 @@ def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhou
     totals = np.zeros(n_base)
     for b in prange(n_base):
         _zbuffer(tables[b], rects[b], rays, box[0], box[2], zbuf[b])
-        totals[b] = _score(zbuf[b], box[0], box[2], depth, silhouette, inv_d, mismatch, soft)
+        totals[b] = _score(zbuf[b], box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
     return box, zbuf, totals
 
 
 @njit_parallel
 def _over_base_kernel(segs, T, radii, moved, base_index, base_box, base_z, base_sigma, rays, x_bounds, y_bounds, depth,
-                      silhouette, inv_d, mismatch, soft, out):
+                      silhouette, soft_ok, inv_d, mismatch, soft, occl, out):
     """sigma of hypotheses whose ``moved`` parts are drawn over base ``base_index[n]`` (see :func:`sigma_over_base`)."""
     n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
@@ -381,8 +410,9 @@ def _over_base_kernel(segs, T, radii, moved, base_index, base_box, base_z, base_
                     if inside_rows and base_box[2] <= i < base_box[3]:
                         zb = base_z[b, j - base_box[0], i - base_box[2]]
                     if z < zb:  # the moved part is in front: this pixel's f changes
-                        total += (_pixel_score(z, silhouette[j, i], depth[j, i], inv_d, mismatch, soft)
-                                  - _pixel_score(zb, silhouette[j, i], depth[j, i], inv_d, mismatch, soft))
+                        soft_here = soft and soft_ok[j, i]
+                        total += (_pixel_score(z, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl)
+                                  - _pixel_score(zb, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl))
         out[n] = total
 
 
@@ -453,7 +483,7 @@ def sigma(roi: RegionOfInterest, segments, radii, active_parts=None, params: Lik
     segs, rad, active = _check_hypotheses(segments, radii, active_parts, batched=True)
     out = np.empty(segs.shape[0])
     _sigma_kernel(_world(segs), roi.camera.T_camera_world, rad, active, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
-                  roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette), out)
+                  roi.silhouette, roi.soft_ok, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette), bool(params.occlusion_aware), out)
     return out
 
 
@@ -484,7 +514,7 @@ def render_bases(roi: RegionOfInterest, segments, radii, base_parts, params: Lik
     _check_params(params)
     segs, rad, parts = _check_hypotheses(segments, radii, base_parts, batched=True)
     box, zbuf, totals = _base_kernel(_world(segs), roi.camera.T_camera_world, rad, parts, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m,
-                                     roi.silhouette, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette))
+                                     roi.silhouette, roi.soft_ok, roi.box, 1.0 / params.D_m, params.f_mismatch ** 2, bool(params.soft_silhouette), bool(params.occlusion_aware))
     return RenderedBase(box, zbuf, totals, parts)
 
 
@@ -509,8 +539,8 @@ def sigma_over_base(roi: RegionOfInterest, base: RenderedBase, base_index, segme
         raise ValueError(f"Expected base_index (N,) = ({segs.shape[0]},) integers in 0..{base.sigma.size - 1}, got {index!r}")
     out = np.empty(segs.shape[0])
     _over_base_kernel(_world(segs), roi.camera.T_camera_world, rad, moved, np.ascontiguousarray(index, dtype=np.int64), base.box, base.zbuf,
-                      base.sigma, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m, roi.silhouette, 1.0 / params.D_m,
-                      params.f_mismatch ** 2, bool(params.soft_silhouette), out)
+                      base.sigma, roi.rays, roi.x_bounds, roi.y_bounds, roi.depth_m, roi.silhouette, roi.soft_ok, 1.0 / params.D_m,
+                      params.f_mismatch ** 2, bool(params.soft_silhouette), bool(params.occlusion_aware), out)
     return out
 
 
@@ -540,19 +570,35 @@ class Likelihood:
         _check_params(params)
         self.rois = (RegionOfInterest.from_observation(camera, depth_m, mask, params.subsample),)
         self.params = params
+        self._views, self._coarse = ((camera, depth_m, mask, None),), None
 
     @classmethod
-    def from_cameras(cls, cameras, depths_m, masks, params: LikelihoodParams = LikelihoodParams()) -> "Likelihood":
-        """One view per camera: ``depths_m[k] : (H_k, W_k)`` metres and ``masks[k] : (H_k, W_k) bool``."""
+    def from_cameras(cls, cameras, depths_m, masks, params: LikelihoodParams = LikelihoodParams(), soft_ok=None) -> "Likelihood":
+        """One view per camera: ``depths_m[k] : (H_k, W_k)`` metres, ``masks[k] : (H_k, W_k) bool`` and
+        optional ``soft_ok[k] : (H_k, W_k) bool`` (see :class:`RegionOfInterest`)."""
         cameras, depths_m, masks = list(cameras), list(depths_m), list(masks)
+        soft_ok = [None] * len(cameras) if soft_ok is None else list(soft_ok)
         if not cameras or not len(cameras) == len(depths_m) == len(masks):
             raise ValueError(f"Expected as many depth images and masks as cameras (at least one), got "
                              f"{len(cameras)} cameras, {len(depths_m)} depth images, {len(masks)} masks")
         _check_params(params)
         self = cls.__new__(cls)
-        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample) for c, d, m in zip(cameras, depths_m, masks))
+        if len(soft_ok) != len(cameras):
+            raise ValueError(f"Expected one soft_ok mask per camera ({len(cameras)}), got {len(soft_ok)}")
+        self._views = tuple(zip(cameras, depths_m, masks, soft_ok))
+        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample, k) for c, d, m, k in self._views)
         self.params = params
+        self._coarse = None
         return self
+
+    def coarse_sigma(self, segments, radii, active_parts=None) -> np.ndarray:
+        """``(N,)`` sigma on the grid of ``params.coarse_subsample``, times ``(coarse / subsample)**2``."""
+        coarse, fine = self.params.coarse_subsample, self.params.subsample
+        if coarse == fine:
+            return self.sigma(segments, radii, active_parts)
+        if self._coarse is None:
+            self._coarse = tuple(RegionOfInterest.from_observation(c, d, m, coarse, k) for c, d, m, k in self._views)
+        return (coarse / fine) ** 2 * sum(sigma(roi, segments, radii, active_parts, self.params) for roi in self._coarse)
 
     def sigma(self, segments, radii, active_parts=None) -> np.ndarray:
         """``(N,)`` sigma summed over the cameras, for ``segments : (N, P, 2, 3)`` world metres."""

@@ -14,16 +14,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import (N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
+from .body import (SHOULDER_BREADTH_FRACTION, N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
                    neutral_pose, part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
-from .grid import GridBox, GridConfig
+from .grid import STATIC, GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
-from .labelling import Label, LabellingParams
+from .labelling import Label, LabellingParams, label_image
 from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
 from .pipeline import Segmenter
 
-__all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION"]
+__all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION", "surface_point"]
 
 #: The DOFs of the head, shoulders, elbows, hips and knees (angles relative to the parent part).
 LIMB_DOFS = np.arange(6, N_DOF)
@@ -45,7 +45,7 @@ class TrackerConfig:
 
     grid: GridConfig = field(default_factory=GridConfig)
     labelling: LabellingParams = field(default_factory=LabellingParams)
-    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True))
+    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True, occlusion_aware=True))
     occlusion: OcclusionParams = field(default_factory=OcclusionParams)
     method: str = "ours"
     n_particles: int | None = None
@@ -126,6 +126,9 @@ def _moved_parts(dofs) -> np.ndarray:
     return moved
 
 
+_TORSO_DOFS = set(PARTITION_DOFS["torso"])
+
+
 class _Scorer:
     """One person's ``log_weight`` for one frame: ``-sigma`` (III-C.2) minus the pose prior.
 
@@ -146,7 +149,9 @@ class _Scorer:
         segments = forward_kinematics(particles, self.shape).segments
         moved = _moved_parts(dofs) & self.visible
         fixed = self.visible & ~moved
-        if not fixed.any() or not moved.any():
+        if set(np.asarray(dofs).tolist()) <= _TORSO_DOFS:  # the whole body moves as one: coarse pixels place it
+            fit = self.likelihood.coarse_sigma(segments, self.radii, self.visible)
+        elif not fixed.any() or not moved.any():
             fit = self.likelihood.sigma(segments, self.radii, self.visible)
         else:
             fit = self.likelihood.sigma_over(*self._bases_for(particles, segments, dofs, fixed), segments, self.radii, moved)
@@ -176,15 +181,29 @@ class _Scorer:
         return self._bases, np.array([self._keys[k] for k in keys], dtype=np.int64)
 
 
+def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray | None:
+    """``(3,)`` world metres: the median of the label's measured points (its pixels back-projected), or None."""
+    points = []
+    for camera in cameras:
+        depth = np.asarray(depth_m[camera.name])
+        pick = (masks[camera.name] == label_id) & (depth > 0)
+        if pick.any():
+            local = camera.ray_map[pick] * depth[pick][:, None]
+            xyz = np.column_stack([local, depth[pick]])
+            points.append(xyz @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3])
+    return np.median(np.concatenate(points), axis=0) if points else None
+
+
 class PersonTracker:
     """The body model and its particle filter for one label."""
 
     def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None = None,
-                 shape: BodyShape | None = None):
+                 shape: BodyShape | None = None, surface: np.ndarray | None = None):
         self.id, self.config, self.cameras = label.id, config, cameras
         self.heading = heading
         self.shape = shape if shape is not None else BodyShape.from_dimensions(float(np.clip(
             label.bbox_max_m[2] - config.floor_z_m + 0.03, 1.3, 2.1)))
+        self.surface = surface
         self._start(label, rng)
 
     def _start(self, label: Label, rng) -> None:
@@ -192,11 +211,13 @@ class PersonTracker:
         config, cameras = self.config, self.cameras
         self.paused_frames = self.turned_frames = 0
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
-        towards = eye[:2] - label.centre_m[:2]
+        # the paper starts at the label's centre of mass. The label's cells spread behind the
+        # measured surface (the sensor noise bands), and its centre with them; the median measured
+        # point of its pixels is the visible surface, and the body's axis is one torso radius behind it
+        seen = label.centre_m if self.surface is None else self.surface
+        towards = eye[:2] - seen[:2]
         towards /= max(np.linalg.norm(towards), 1e-9)
-        # the paper starts at the label's centre of mass; the labelled cells are the visible surface,
-        # so the body's axis is one torso radius behind it
-        root_xy = label.centre_m[:2] - self.shape.radii()[0, 0] * towards
+        root_xy = seen[:2] - self.shape.radii()[0, 0] * towards
         # facing: where the label walks to (people walk forwards), else the cameras
         yaw = self.heading if self.heading is not None else float(np.arctan2(towards[1], towards[0]))
         pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
@@ -209,7 +230,8 @@ class PersonTracker:
         self.visibility = PartVisibility(config.occlusion)
         self.confidence = 0.0
 
-    def step(self, label: Label, grid, depth_m: dict, masks: dict, rng) -> PersonEstimate:
+    def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None) -> PersonEstimate:
+        self.surface = surface_point(grid.cameras, depth_m, masks, label.id)
         delta = np.zeros(3)
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
@@ -226,7 +248,8 @@ class PersonTracker:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
-                                                 [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood)
+                                                 [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood,
+                                                 None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras])
             log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior, self.heading,
                                  self.config.heading_prior)
             active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
@@ -268,19 +291,21 @@ class Tracker:
         seg = self.segmenter.step(depth_m, index, timestamp_s)  # III-A and III-B
         grid, labels = self.segmenter.grid, seg.labels
         t0 = time.perf_counter()
-        estimates = []
+        estimates, soft_ok = [], None
         for label in labels.labels:
             history = self._centres.setdefault(label.id, [])
             history.append(self._observe(label, grid.cameras))
             del history[:-HEADING_FRAMES]
-            if label.id not in self.people and sum(row[4] >= self.config.min_person_cells for row in history) < HEADING_FRAMES:
-                continue  # not a person (yet): too small, or not seen big enough long enough to tell where it walks
+            if label.id not in self.people and not self._formed(history):
+                continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
             if label.id not in self.people:
                 self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history),
-                                                      self._body(history))
+                                                      self._body(history), surface_point(grid.cameras, depth_m, labels.masks, label.id))
             person = self.people[label.id]
             person.heading = self._heading(history)
-            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng))
+            if soft_ok is None and self.config.likelihood.soft_silhouette:
+                soft_ok = {c.name: self._not_background(grid, c, depth_m[c.name]) for c in grid.cameras}
+            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok))
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
             del self.people[gone]
         for gone in set(self._centres) - set(self.segmenter.labeller.tracker.active_ids):
@@ -293,6 +318,13 @@ class Tracker:
         return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
 
     @staticmethod
+    def _not_background(grid, camera, depth) -> np.ndarray:
+        """``(H, W)`` bool: pixels whose measured point lies in a grid cell that is not STATIC (our
+        soft silhouette may count them; a body must not be rewarded for lying on the couch)."""
+        state = label_image(camera, depth, grid.box, grid.state.astype(np.int32) + 1)  # 0: outside the grid
+        return (state != 0) & (state != STATIC + 1)
+
+    @staticmethod
     def _observe(label: Label, cameras) -> np.ndarray:
         """What the first frames tell of a label: (x, y) centre, top height, width across the cameras' view, cells."""
         eye = np.mean([c.T_world_camera[:2, 3] for c in cameras], axis=0)
@@ -302,10 +334,21 @@ class Tracker:
         across = abs(extent[0] * view[1]) + abs(extent[1] * view[0])  # the box's extent across the line of sight
         return np.array([label.centre_m[0], label.centre_m[1], label.bbox_max_m[2], across, label.n_cells])
 
+    def _formed(self, history) -> bool:
+        """A label is taken for a person once it has held at least ``min_person_cells`` cells for
+        HEADING_FRAMES frames without growing by more than 15 % over them: a label still forming (a
+        person who stood in the first frame turns "moving" cell by cell as they leave) has a centre
+        and a walking direction that mislead the start."""
+        cells = [row[4] for row in history]
+        return (len(cells) >= HEADING_FRAMES and min(cells) >= self.config.min_person_cells
+                and cells[-1] <= 1.15 * cells[0])
+
     def _body(self, history) -> BodyShape:
         """The body: the configuration's dimensions, else the label's over the first frames in which it
         is big enough to be a person: the median top above the floor plus half a cell, and the
-        median width across the line of sight less the arms at the sides (2 x 5 cm)."""
+        narrowest width across the line of sight less the arms at the sides (2 x 5 cm), kept
+        within 15 % of the average build for that height (a walking label is widened by the stride
+        and the arms' swing, so its width is a loose cue)."""
         rows = np.array(history)
         rows = rows[rows[:, 4] >= self.config.min_person_cells]
         height = self.config.body_height_m
@@ -314,7 +357,8 @@ class Tracker:
                                    1.3, 2.1))
         width = self.config.body_width_m
         if width is None:
-            width = float(np.clip(np.median(rows[:, 3]) - 2 * ARM_WIDTH_M, 0.2, 0.8))
+            average = SHOULDER_BREADTH_FRACTION * height
+            width = float(np.clip(rows[:, 3].min() - 2 * ARM_WIDTH_M, 0.85 * average, 1.15 * average))
         return BodyShape.from_dimensions(height, width)
 
     def _heading(self, history) -> float | None:
