@@ -1,60 +1,163 @@
-"""The built-in demo and the command line, end to end (issue 2: `make demo` prints the labels it found)."""
+"""The built-in demo and the command line, end to end (issue 4: `make demo` simulates an occlusion
+scene, tracks it and scores the poses; issue 2: stages 1-2 on the analytic scene)."""
 
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 
 from occlupose.cli import main
-from occlupose.demo import run_demo
-from occlupose.grid import HMMParams, ObservationParams
+from occlupose.demo import demo_scenario, print_summary, run_demo
+from occlupose.grid import GridBox, HMMParams, ObservationParams
+from occlupose.io import open_sequence
+from occlupose.pipeline import Segmenter
+from occlupose.scene import demo_scene
+
+#: The demo, shortened: the person walks in and is tracked from about 0.7 s on.
+SHORT_S = 2.5
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
-    return out, run_demo(out, n_frames=150, progress=False)
+    return out, run_demo(out, duration_s=SHORT_S, progress=False)
 
 
-def test_demo_finds_the_person_and_the_moved_box(demo):
+def _naive_errors(poses_lines, truth):
+    """Per frame with a tracked person: mean over the 15 joints of the distance to the true joints,
+    for the estimated person whose torso is nearest the true torso."""
+    errors = []
+    for line in poses_lines:
+        true = truth[line["frame"]]
+        if not line["people"] or not np.isfinite(true).all():
+            continue
+        candidates = [np.array(p["joints"]) for p in line["people"]]
+        best = min(candidates, key=lambda joints: np.linalg.norm(joints[2] - true[2]))
+        errors.append(np.mean([np.linalg.norm(best[j] - true[j]) for j in range(15)]))
+    return np.array(errors)
+
+
+def test_the_demo_scene_needs_no_motion_files():
+    scenario = demo_scenario()
+    assert scenario.n_frames == 300 and scenario.fps == 30 and len(scenario.people) == 1 and len(scenario.cameras) == 1
+    assert [s.motion for s in scenario.people[0].segments] == ["walk", "turn", "sit_down", "sit_still", "stand_up"]
+    assert all(s.file is None for s in scenario.people[0].segments)
+    still = scenario.people[0].segments[3]
+    assert still.seat == "couch" and still.start_s < scenario.duration_s - 0.5  # seated before the end
+    assert {f.kind for f in scenario.furniture} == {"couch", "desk"}
+
+
+def test_the_demo_writes_poses_and_scores_them_against_the_ground_truth(demo):
     out, summary = demo
-    by_what = {}
-    for label in summary["labels"]:
-        by_what.setdefault(label["matches"], []).append(label)
-    assert set(by_what) == {"person", "box (moved at frame 50)"}
-    (person,) = by_what["person"]  # one ID for the whole walk
-    assert person["first_frame"] <= 77 and person["last_frame"] == 149
-    box, *fragments = by_what["box (moved at frame 50)"]
-    assert box["first_frame"] == 50
-    # the moved box fades into the background after about the time psi implies (76 frames for a cell
-    # read as fully occupied, see test_grid; cells on the noise ramp of f take a little longer)
-    assert 70 <= box["last_frame"] - 50 <= 100
-    # while it turns static cell by cell, leftover pieces may be labelled for a few frames
-    assert all(f["frames_seen"] <= 15 and f["first_frame"] > 110 for f in fragments)
-    assert summary["skipped_frames"] == 0
     assert json.loads((out / "summary.json").read_text()) == summary
-    rows = (out / "labels.csv").read_text().splitlines()
-    assert rows[0].startswith("frame,timestamp_s,label") and len(rows) > 100
+    lines = [json.loads(text) for text in (out / "poses.jsonl").read_text().splitlines()]
+    assert [line["frame"] for line in lines] == list(range(summary["frames"])) and summary["frames"] == int(SHORT_S * 30)
+    assert all(math.isclose(line["timestamp_s"], line["frame"] / 30, abs_tol=1e-6) for line in lines)
+    tracked = [line for line in lines if line["people"]]
+    assert len(tracked) == summary["frames_tracked"] and len(tracked) > 30
+    for line in tracked:
+        for person in line["people"]:
+            joints = np.array(person["joints"])
+            assert joints.shape == (15, 3) and np.isfinite(joints).all() and len(person["pose"]) == 25
+    truth = open_sequence(out / "scene").groundtruth().positions_m[:, 0]
+    errors = _naive_errors(lines, truth)
+    assert len(errors) == summary["frames_scored"] == summary["frames_tracked"]
+    assert math.isfinite(summary["mean_joint_error_cm"]) and summary["mean_joint_error_cm"] == round(100 * errors.mean(), 2)
+    assert summary["share_under_20cm"] == round(float((errors < 0.2).mean()), 4)
+    assert summary["mean_joint_error_cm"] < 40  # a real fit: a pose guessed at the label is about a metre off
+    assert sum(phase["frames_scored"] for phase in summary["by_phase"].values()) == summary["frames_scored"]
+    assert summary["tracking_fps"] > 0 and all(math.isfinite(v) and v >= 0 for v in summary["mean_stage_ms"].values())
+    assert summary["skipped_frames"] == 0
 
 
-def test_demo_refuses_a_folder_it_did_not_write(tmp_path):
+def test_the_demo_poses_are_what_occlupose_track_writes(demo, tmp_path):
+    out, _ = demo
+    assert main(["track", str(out / "scene"), "--out", str(tmp_path / "poses.jsonl"), "--quiet"]) == 0
+    assert (tmp_path / "poses.jsonl").read_text() == (out / "poses.jsonl").read_text()  # same writer, same tracker, same seed
+
+
+def test_the_demo_prints_its_figures(demo, capsys):
+    out, summary = demo
+    print_summary(summary, out)
+    text = capsys.readouterr().out
+    assert f"mean joint error against the ground truth: {summary['mean_joint_error_cm']:.1f} cm" in text
+    assert f"frames under 20 cm: {100 * summary['share_under_20cm']:.0f} %" in text
+    assert f"speed: {summary['tracking_fps']:.1f} fps" in text
+
+
+def test_the_demo_replaces_its_own_output_and_says_when_nobody_was_tracked(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["demo", "--out", str(out), "--seconds", "0.2", "--quiet"]) == 0  # before the person walks into view
+    assert main(["demo", "--out", str(out), "--seconds", "0.2", "--quiet"]) == 0  # its own folder: replaced
+    text = capsys.readouterr().out
+    assert text.count("nobody was tracked") == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 6 and summary["frames_tracked"] == 0 and summary["mean_joint_error_cm"] is None
+    assert len((out / "poses.jsonl").read_text().splitlines()) == 6
+
+
+def test_the_demo_refuses_a_folder_it_did_not_write(tmp_path):
     (tmp_path / "mine.txt").write_text("keep me")
     with pytest.raises(FileExistsError, match="not an earlier demo"):
-        run_demo(tmp_path, n_frames=2, progress=False)
+        run_demo(tmp_path, duration_s=1.0, progress=False)
     assert (tmp_path / "mine.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize("seconds", [0, -1.0, 61.0, float("nan"), "10", True])
+def test_the_demo_rejects_a_bad_duration(seconds, tmp_path):
+    with pytest.raises(ValueError, match=r"Expected duration_s in \(0, 60\] seconds"):
+        run_demo(tmp_path / "out", duration_s=seconds, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_demo_rejects_bad_seconds(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["demo", "--seconds", "0"])
+    assert exit_info.value.code == 2 and "expected seconds in (0, 60], got 0" in capsys.readouterr().err
 
 
 def test_cli_info_and_label_on_the_demo_sequence(demo, tmp_path, capsys):
     out, _ = demo
     assert main(["info", str(out / "scene")]) == 0
     text = capsys.readouterr().out
-    assert "150 frames at 30 fps" in text and "camera kinect: 640x480" in text
+    assert "75 frames at 30 fps" in text and "camera kinect: 640x480" in text and "ground truth: 1 person(s)" in text
     labels_csv = tmp_path / "labels.csv"
     assert main(["label", str(out / "scene"), "--out", str(labels_csv), "--quiet"]) == 0
-    assert labels_csv.read_text() == (out / "labels.csv").read_text()  # same pipeline, same result
+    rows = labels_csv.read_text().splitlines()
+    assert rows[0].startswith("frame,timestamp_s,label,n_cells") and len(rows) > 30  # the walking person
     assert main(["label", str(out / "scene"), "--out", str(labels_csv), "--quiet"]) == 2  # no overwrite
+
+
+def test_stages12_on_the_analytic_scene_find_the_person_and_the_moved_box():
+    """Issue 2 (the former demo): one label for the walking blob, the moved box fades after psi."""
+    scene = demo_scene(n_frames=150)
+    segmenter = Segmenter(scene.cameras, GridBox(scene.grid_min_m, scene.grid_max_m, 0.05))
+    tracks: dict[int, list] = {}
+    for frame in range(150):
+        for label in segmenter.step(scene.render(frame), frame).labels.labels:
+            tracks.setdefault(label.id, []).append((frame, label.centre_m))
+    (blob,), (box,) = scene.blobs, [b for b in scene.boxes if b.move_frame is not None]
+    low, high = box.at(100)
+    by_what: dict[str, list] = {}
+    for seen in tracks.values():
+        frames, centres = [f for f, _ in seen], np.array([c for _, c in seen])
+        to_blob = np.median(np.linalg.norm(centres[:, :2] - np.array([blob.centre_at(f) for f in frames])[:, :2], axis=1))
+        to_box = np.median(np.linalg.norm(centres[:, :2] - ((low + high) / 2)[:2], axis=1))
+        what = "person" if to_blob < min(to_box, 0.5) else "box" if to_box < 0.5 else "unexplained"
+        by_what.setdefault(what, []).append(frames)
+    assert set(by_what) == {"person", "box"}
+    (person,) = by_what["person"]  # one ID for the whole walk
+    assert person[0] <= 77 and person[-1] == 149
+    moved, *fragments = sorted(by_what["box"])
+    assert moved[0] == 50
+    # the moved box fades into the background after about the time psi implies (76 frames for a cell
+    # read as fully occupied, see test_grid; cells on the noise ramp of f take a little longer)
+    assert 70 <= moved[-1] - 50 <= 100
+    # while it turns static cell by cell, leftover pieces may be labelled for a few frames
+    assert all(len(f) <= 15 and f[0] > 110 for f in fragments)
 
 
 def test_cli_reports_a_bad_sequence_in_one_line(tmp_path, capsys):

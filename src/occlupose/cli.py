@@ -12,7 +12,7 @@ __all__ = ["main"]
 def _cmd_demo(args) -> int:
     from .demo import print_summary, run_demo
 
-    summary = run_demo(args.out, n_frames=args.frames, progress=not args.quiet)
+    summary = run_demo(args.out, duration_s=args.seconds, progress=not args.quiet)
     print_summary(summary, args.out)
     return 0
 
@@ -38,9 +38,9 @@ def _cmd_info(args) -> int:
 def _cmd_label(args) -> int:
     from tqdm import tqdm
 
-    from .demo import write_labels_csv
     from .grid import GridBox
     from .io import open_sequence
+    from .io.results import write_labels_csv
     from .pipeline import Segmenter, grid_box_from_depth
 
     reader = open_sequence(args.sequence, strict=args.strict)
@@ -62,12 +62,12 @@ def _cmd_label(args) -> int:
 
 
 def _cmd_track(args) -> int:
-    import json
     import time
 
     from tqdm import tqdm
 
     from .io import open_sequence
+    from .io.results import PosesWriter
     from .pipeline import grid_box_from_depth
     from .tracker import Tracker, TrackerConfig
 
@@ -85,15 +85,11 @@ def _cmd_track(args) -> int:
     overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
     config = dataclasses.replace(config, **overrides)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed)
-    started, n = time.perf_counter(), 0
-    with out.open("w", encoding="utf-8") as handle:  # one complete line per frame, flushed: a killed run leaves valid lines
+    started = time.perf_counter()
+    with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
         for estimate in tqdm(tracker.run(reader), total=len(reader), desc=f"tracking ({config.method})", disable=args.quiet):
-            line = {"frame": estimate.index, "timestamp_s": round(estimate.timestamp_s, 6),
-                    "people": [p.as_dict() for p in estimate.people]}
-            handle.write(json.dumps(line) + "\n")
-            handle.flush()
-            n += 1
-    elapsed = time.perf_counter() - started
+            poses.write(estimate)
+    elapsed, n = time.perf_counter() - started, poses.n_frames
     print(f"{n} frames in {elapsed:.1f} s ({n / max(elapsed, 1e-9):.1f} fps, numba compilation included), "
           f"{len(reader.skipped)} skipped; poses written to {out}")
     return 0
@@ -127,12 +123,26 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _demo_seconds(text: str) -> float:
+    from .demo import MAX_SECONDS
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not 0 < value <= MAX_SECONDS:
+        raise argparse.ArgumentTypeError(f"expected seconds in (0, {MAX_SECONDS:g}], got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="occlupose", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run stages 1-2 on the built-in scene and write the results")
-    demo.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
-    demo.add_argument("--frames", type=int, default=150, help="number of frames (default: 150, 5 s at 30 fps)")
+    demo = sub.add_parser("demo", help="simulate the built-in occlusion scene (a person sits down behind a table), track it "
+                                       "with OURS and score the poses against the ground truth")
+    demo.add_argument("--out", default="demo_output", help="output folder (default: demo_output; replaced when it holds an earlier demo's output)")
+    demo.add_argument("--seconds", type=_demo_seconds, default=10.0,
+                      help="length of the scene in seconds at 30 fps (default: 10: walk in, turn, sit down from 7.1 s, sit still from 9.2 s)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
     info = sub.add_parser("info", help="describe a recording (native sequence folder or the paper's dataset layout)")

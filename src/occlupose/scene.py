@@ -1,4 +1,4 @@
-"""A small analytic scene, built in code, for the demo and the tests of stages 1-2.
+"""A small analytic scene, built in code, for the tests of stages 1-2 (the demo uses the simulator).
 
 A room (floor and walls as boxes), furniture as axis-aligned boxes that can be moved at a given
 frame, and person-sized blobs (vertical capsules) that walk along straight paths. Depth images are
@@ -89,8 +89,8 @@ class Scene:
 
 
 def demo_scene(n_frames: int = 150, fps: float = 30.0) -> Scene:
-    """The built-in scene: a 6 m x 6 m x 3 m room, a table, a box moved at 1/3 of the sequence,
-    and a person-sized blob walking across the room during the second half."""
+    """The analytic test scene (issue 2's demo): a 6 m x 6 m x 3 m room, a table, a box moved at 1/3
+    of the sequence, and a person-sized blob walking across the room during the second half."""
     room = [
         Box((-3.0, -3.0, -0.1), (3.0, 3.0, 0.0), "floor"),
         Box((-3.0, 3.0, 0.0), (3.0, 3.1, 3.0), "wall_north"),
