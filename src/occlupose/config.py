@@ -45,9 +45,11 @@ COMMENTS = {
                 "reinit_after_frames": "frames paused before restarting from the label", "hold_still_people": "keep a tracked body's cells moving",
                 "occlusion_handling": "estimate only visible parts (default: for ours only)", "pose_prior": "weight of the rest-pose prior on limbs",
                 "heading_prior": "weight of the prior that a walking person faces where they walk",
+                "facing_prior": "weight of the prior that a person not walking faces the cameras, not away",
                 "body_height_m": "body height, m (0 = from the label's top in the first frames)",
                 "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
-                "floor_z_m": "height of the floor in the world frame, m"},
+                "floor_z_m": "height of the floor in the world frame, m",
+                "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis"},
 }
 _SECTIONS = {"hmm": HMMParams, "observation": ObservationParams, "labelling": LabellingParams, "likelihood": LikelihoodParams,
              "occlusion": OcclusionParams}

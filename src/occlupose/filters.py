@@ -392,6 +392,12 @@ class ParticleFilter:
         x[:, list(dofs)] += np.asarray(delta, dtype=np.float64)
         self._particles = _frozen(self.model.limit(x))
 
+    def set_columns(self, dofs, values) -> None:
+        """Set DOFs ``dofs`` of every particle to ``values`` (e.g. a hidden part placed by a rule), limited."""
+        x = self.particles.copy()
+        x[:, list(dofs)] = np.asarray(values, dtype=np.float64)
+        self._particles = _frozen(self.model.limit(x))
+
     def step(self, log_weight: LogWeight, rng: np.random.Generator, active=None, widen=None) -> FilterEstimate:
         """One frame. active : (k,) DOF indices estimated (None: all; see :meth:`StateModel.dofs`);
         widen : (dim,) factors > 0 on the diffusion standard deviation of this frame (None: 1)."""

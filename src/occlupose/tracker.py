@@ -31,6 +31,8 @@ LIMB_DOFS = np.arange(6, N_DOF)
 ARM_WIDTH_M = 0.05
 #: Frames facing more than 120 degrees away from the walking direction before the body is turned round.
 TURNED_FRAMES = 5
+#: Frames of label observations kept (the top's range over them tells sitting down from walking).
+HISTORY_FRAMES = 15
 #: Frames of label centres used to tell a walking direction.
 HEADING_FRAMES = 6
 
@@ -56,16 +58,18 @@ class TrackerConfig:
     occlusion_handling: bool | None = None  # None: on for "ours", off for the baselines "apf" and "ps" (as in the paper)
     pose_prior: float = 5.0  # weight of the soft prior towards a rest pose on the limb angles (0 = the paper)
     heading_prior: float = 20.0  # weight of the prior that a walking person faces where they walk (0 = the paper)
+    facing_prior: float = 5.0  # weight of the prior that a person who is not walking faces the cameras rather than away (0 = the paper)
     body_height_m: float | None = None  # None: estimated from the label's top over the first frames
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
+    hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
 
     def __post_init__(self):
         for name in ("min_person_cells", "reinit_after_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "floor_z_m"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
@@ -139,10 +143,12 @@ class _Scorer:
     """
 
     def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float,
-                 heading: float | None = None, heading_prior: float = 0.0):
+                 heading: float | None = None, heading_prior: float = 0.0, facing: float | None = None,
+                 facing_prior: float = 0.0):
         self.likelihood, self.shape, self.radii = likelihood, shape, shape.radii()
         self.visible, self.prior = visible, prior
         self.heading, self.heading_prior = heading, heading_prior
+        self.facing, self.facing_prior = facing, facing_prior
         self._dofs_key, self._bases, self._keys = None, None, {}
 
     def __call__(self, particles: np.ndarray, dofs: np.ndarray) -> np.ndarray:
@@ -158,10 +164,13 @@ class _Scorer:
         # our additions: limbs that draw no pixel (hidden behind the person's own body) cost nothing
         # in the paper's sigma and drift to extreme angles, a weak prior keeps them sane; the
         # cylinders look the same from the front and the back, and a walking person faces where
-        # they walk, so while the label walks a prior on the yaw keeps the body from turning round
+        # they walk, so while the label walks a prior on the yaw keeps the body from turning round;
+        # otherwise a weak one prefers facing the cameras to facing away (a tie-breaker)
         log_w = -fit - self.prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
         if self.heading is not None and self.heading_prior > 0:
             log_w = log_w - self.heading_prior * (1.0 - np.cos(particles[:, 3] - self.heading))
+        elif self.heading is None and self.facing is not None and self.facing_prior > 0:
+            log_w = log_w - self.facing_prior * (1.0 - np.cos(particles[:, 3] - self.facing))
         return log_w
 
     def _bases_for(self, particles, segments, dofs, fixed):
@@ -250,14 +259,18 @@ class PersonTracker:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood,
                                                  None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras])
+            eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
+            to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))
             log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior, self.heading,
-                                 self.config.heading_prior)
+                                 self.config.heading_prior, to_cameras, self.config.facing_prior)
             active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
                 widen[list(PART_DOFS[part])] = self.config.occlusion.widen
             estimate = self.filter.step(log_weight, rng, active=active, widen=widen)
             self.pose, self.confidence = np.array(estimate.mean), float(estimate.fit)
+            if self.config.hidden_legs_on_floor:
+                self._rest_hidden_legs(state.visible)
             # our addition: the body faces away from where the label walks (front and back look
             # alike); after TURNED_FRAMES such frames, start again facing the walking direction
             turned = self.heading is not None and np.cos(self.pose[3] - self.heading) < -0.5
@@ -267,6 +280,21 @@ class PersonTracker:
         joints = forward_kinematics(self.pose[None], self.shape).joints[0]
         return PersonEstimate(self.id, joints, joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused)
+
+    def _rest_hidden_legs(self, visible) -> None:
+        """Our addition: a hidden leg is not estimated (III-D), and its last visible configuration
+        (a walking stride) is wrong once the person sits down behind the table. Hidden legs are set
+        to stand on the floor under the pelvis: the shin vertical, the thigh tilted forward just
+        enough for the ankle to reach the floor (straight when standing, horizontal when seated)."""
+        shape, pose = self.shape, self.pose
+        drop = pose[2] - self.config.floor_z_m - shape.ankle_height_m - shape.shin.length_m
+        tilt = float(np.arccos(np.clip(drop / shape.thigh.length_m, 0.0, 1.0)))  # thigh from vertical, forward
+        for thigh, dofs in ((6, [17, 18, 19, 20]), (8, [21, 22, 23, 24])):
+            if not visible[thigh]:
+                values = [tilt + pose[4], 0.0, 0.0, tilt]  # hip flexion (the torso's pitch tilts the hip's frame), knee
+                self.pose[dofs] = values
+                self.filter.set_columns(dofs, values)
+        self.pose = self.filter.model.limit(self.pose)
 
     def body_spheres(self) -> np.ndarray:
         segments = forward_kinematics(self.pose[None], self.shape).segments
@@ -295,7 +323,7 @@ class Tracker:
         for label in labels.labels:
             history = self._centres.setdefault(label.id, [])
             history.append(self._observe(label, grid.cameras))
-            del history[:-HEADING_FRAMES]
+            del history[:-HISTORY_FRAMES]
             if label.id not in self.people and not self._formed(history):
                 continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
             if label.id not in self.people:
@@ -339,7 +367,7 @@ class Tracker:
         HEADING_FRAMES frames without growing by more than 15 % over them: a label still forming (a
         person who stood in the first frame turns "moving" cell by cell as they leave) has a centre
         and a walking direction that mislead the start."""
-        cells = [row[4] for row in history]
+        cells = [row[4] for row in history[-HEADING_FRAMES:]]
         return (len(cells) >= HEADING_FRAMES and min(cells) >= self.config.min_person_cells
                 and cells[-1] <= 1.15 * cells[0])
 
@@ -362,10 +390,16 @@ class Tracker:
         return BodyShape.from_dimensions(height, width)
 
     def _heading(self, history) -> float | None:
-        """Walking direction (yaw, rad) of a label over the last frames, or None below 0.3 m/s."""
+        """Walking direction (yaw, rad) of a label over the last frames, or None below 0.3 m/s or
+        when the label's top has moved by more than a cell and a half over the last HISTORY_FRAMES
+        (people sit down backwards)."""
         rows = [row for row in history if row[4] >= self.config.min_person_cells]  # a label still forming moves oddly
         if len(rows) < HEADING_FRAMES:
             return None
+        tops = [row[2] for row in rows]
+        if max(tops) - min(tops) > 0.075:  # the head goes down or up by 2 cells: sitting down (backwards) or standing up
+            return None
+        rows = rows[-HEADING_FRAMES:]
         step = (rows[-1][:2] - rows[0][:2]) / (len(rows) - 1)
         return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) * self.fps > 0.3 else None
 
