@@ -106,9 +106,9 @@ def test_the_demo_refuses_a_folder_it_did_not_write(tmp_path):
     assert (tmp_path / "mine.txt").read_text() == "keep me"
 
 
-@pytest.mark.parametrize("seconds", [0, -1.0, 61.0, float("nan"), "10", True])
+@pytest.mark.parametrize("seconds", [0, 0.05, -1.0, 61.0, float("nan"), "10", True])
 def test_the_demo_rejects_a_bad_duration(seconds, tmp_path):
-    with pytest.raises(ValueError, match=r"Expected duration_s in \(0, 60\] seconds"):
+    with pytest.raises(ValueError, match=r"Expected duration_s in \[0.1, 60\] seconds"):
         run_demo(tmp_path / "out", duration_s=seconds, progress=False)
     assert not (tmp_path / "out").exists()
 
@@ -116,7 +116,7 @@ def test_the_demo_rejects_a_bad_duration(seconds, tmp_path):
 def test_cli_demo_rejects_bad_seconds(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["demo", "--seconds", "0"])
-    assert exit_info.value.code == 2 and "expected seconds in (0, 60], got 0" in capsys.readouterr().err
+    assert exit_info.value.code == 2 and "expected seconds in [0.1, 60], got 0" in capsys.readouterr().err
 
 
 def test_cli_info_and_label_on_the_demo_sequence(demo, tmp_path, capsys):

@@ -124,14 +124,14 @@ def _cmd_simulate(args) -> int:
 
 
 def _demo_seconds(text: str) -> float:
-    from .demo import MAX_SECONDS
+    from .demo import MAX_SECONDS, MIN_SECONDS
 
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not 0 < value <= MAX_SECONDS:
-        raise argparse.ArgumentTypeError(f"expected seconds in (0, {MAX_SECONDS:g}], got {text}")
+    if not MIN_SECONDS <= value <= MAX_SECONDS:
+        raise argparse.ArgumentTypeError(f"expected seconds in [{MIN_SECONDS:g}, {MAX_SECONDS:g}], got {text}")
     return value
 
 

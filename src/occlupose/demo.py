@@ -30,12 +30,12 @@ from .sim.skeleton import BodyDimensions
 from .sim.suite import Choreography
 from .tracker import Tracker, TrackerConfig
 
-__all__ = ["demo_scenario", "frame_joint_error", "run_demo", "print_summary", "SCENE_SECONDS", "MAX_SECONDS"]
+__all__ = ["demo_scenario", "frame_joint_error", "run_demo", "print_summary", "SCENE_SECONDS", "MIN_SECONDS", "MAX_SECONDS"]
 
 #: Length of the demo scene (seconds): walk 0-4.2 s, turn 4.2-7.1 s, sit down 7.1-9.2 s, then sit still.
 SCENE_SECONDS = 10.0
-#: Longest scene ``--seconds`` accepts (the person then sits still for the rest of it).
-MAX_SECONDS = 60.0
+#: Shortest and longest scene ``--seconds`` accepts (a longer scene sits still for the rest of it).
+MIN_SECONDS, MAX_SECONDS = 0.1, 60.0
 #: Frames with a mean joint error under this count as well tracked (metres).
 GOOD_M = 0.20
 
@@ -57,9 +57,9 @@ def _fresh_output(out: Path) -> Path:
 def demo_scenario(duration_s: float = SCENE_SECONDS, seed: int = 2015) -> Scenario:
     """The demo's scene: walk in from the left edge of the view (1.65 m, 0-4.2 s), turn to face the
     camera (4.2-7.1 s), sit down on the couch behind the desk (7.1-9.2 s), sit still until
-    ``duration_s`` (0 < duration_s <= 60)."""
-    if isinstance(duration_s, bool) or not (isinstance(duration_s, (int, float)) and 0 < duration_s <= MAX_SECONDS):
-        raise ValueError(f"Expected duration_s in (0, {MAX_SECONDS:g}] seconds, got {duration_s!r}")
+    ``duration_s`` (0.1 to 60 s)."""
+    if isinstance(duration_s, bool) or not (isinstance(duration_s, (int, float)) and MIN_SECONDS <= duration_s <= MAX_SECONDS):
+        raise ValueError(f"Expected duration_s in [{MIN_SECONDS:g}, {MAX_SECONDS:g}] seconds, got {duration_s!r}")
     base = {"name": "demo_sit_behind_desk", "description": "a person walks in and sits down on a couch behind a desk",
             "duration_s": float(duration_s), "fps": 30.0, "seed": seed, "room": {"size_m": [6.0, 5.0, 2.8]},
             "furniture": [{"type": "couch", "name": "couch", "position_m": [2.0, 4.45]},
