@@ -159,3 +159,20 @@ def test_the_body_is_sized_from_the_label_unless_configured():
     assert wide == BodyShape.from_dimensions(1.825, 1.15 * 0.259 * 1.825)
     fixed = Tracker([CAM], BOX, TrackerConfig(body_height_m=1.6, body_width_m=0.4))._body(rows)
     assert fixed == BodyShape.from_dimensions(1.6, 0.4)
+
+
+def test_hidden_legs_stand_on_the_floor_under_the_pelvis():
+    from occlupose.tracker import floor_leg_angles
+
+    shape = BodyShape.from_dimensions(1.75)
+    for root_z, pitch in ((shape.standing_pelvis_height_m, 0.0), (0.55, 0.0), (0.50, 0.2)):
+        pose = neutral_pose((0.0, 0.0, root_z), 0.0)  # facing +x
+        pose[4] = pitch
+        hip, knee = floor_leg_angles(root_z, pitch, shape)
+        pose[[17, 20, 21, 24]] = hip, knee, hip, knee
+        joints = forward_kinematics(pose[None], shape).joints[0]
+        knees, ankles = joints[[10, 13]], joints[[11, 14]]
+        np.testing.assert_allclose(ankles[:, 2], shape.ankle_height_m, atol=0.02)  # on the floor
+        np.testing.assert_allclose(knees[:, 0], ankles[:, 0], atol=0.02)  # the shin vertical
+        assert (knees[:, 0] >= -0.02).all()  # the knees forward, never behind
+    assert floor_leg_angles(0.45, 0.0, shape)[1] > np.radians(75)  # seated: the thigh about horizontal

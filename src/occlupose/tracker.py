@@ -23,7 +23,8 @@ from .labelling import Label, LabellingParams, label_image
 from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
 from .pipeline import Segmenter
 
-__all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION", "surface_point"]
+__all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION", "surface_point",
+           "floor_leg_angles"]
 
 #: The DOFs of the head, shoulders, elbows, hips and knees (angles relative to the parent part).
 LIMB_DOFS = np.arange(6, N_DOF)
@@ -190,6 +191,16 @@ class _Scorer:
         return self._bases, np.array([self._keys[k] for k in keys], dtype=np.int64)
 
 
+def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_z: float = 0.0) -> tuple[float, float]:
+    """(hip flexion, knee flexion) rad that stand a leg on the floor under a pelvis at ``root_z``:
+    the shin vertical, the thigh tilted forward from vertical just enough for the ankle to reach the
+    floor (0 when standing tall, 90 degrees when the pelvis is a shin above the floor). The hip's
+    flexion is relative to the torso, whose forward pitch tilts it back."""
+    drop = root_z - floor_z - shape.ankle_height_m - shape.shin.length_m
+    tilt = float(np.arccos(np.clip(drop / shape.thigh.length_m, 0.0, 1.0)))
+    return tilt + float(torso_pitch), tilt
+
+
 def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray | None:
     """``(3,)`` world metres: the median of the label's measured points (its pixels back-projected), or None."""
     points = []
@@ -286,14 +297,11 @@ class PersonTracker:
         (a walking stride) is wrong once the person sits down behind the table. Hidden legs are set
         to stand on the floor under the pelvis: the shin vertical, the thigh tilted forward just
         enough for the ankle to reach the floor (straight when standing, horizontal when seated)."""
-        shape, pose = self.shape, self.pose
-        drop = pose[2] - self.config.floor_z_m - shape.ankle_height_m - shape.shin.length_m
-        tilt = float(np.arccos(np.clip(drop / shape.thigh.length_m, 0.0, 1.0)))  # thigh from vertical, forward
+        hip, knee = floor_leg_angles(self.pose[2], self.pose[4], self.shape, self.config.floor_z_m)
         for thigh, dofs in ((6, [17, 18, 19, 20]), (8, [21, 22, 23, 24])):
             if not visible[thigh]:
-                values = [tilt + pose[4], 0.0, 0.0, tilt]  # hip flexion (the torso's pitch tilts the hip's frame), knee
-                self.pose[dofs] = values
-                self.filter.set_columns(dofs, values)
+                self.pose[dofs] = [hip, 0.0, 0.0, knee]
+                self.filter.set_columns(dofs, [hip, 0.0, 0.0, knee])
         self.pose = self.filter.model.limit(self.pose)
 
     def body_spheres(self) -> np.ndarray:
