@@ -84,7 +84,7 @@ def _cmd_track(args) -> int:
     config = load_config(args.config) if args.config else TrackerConfig()
     overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
     config = dataclasses.replace(config, **overrides)
-    tracker = Tracker(reader.cameras, box, config, seed=args.seed)
+    tracker = Tracker(reader.cameras, box, config, seed=args.seed, fps=reader.info.fps)
     started = time.perf_counter()
     with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
         for estimate in tqdm(tracker.run(reader), total=len(reader), desc=f"tracking ({config.method})", disable=args.quiet):
