@@ -110,3 +110,20 @@ def test_the_example_scenario_in_the_readme_loads_and_renders(tmp_path):
     assert seated[SIM_INDEX["head"]] and not seated[SIM_INDEX["left_knee"]]
     steps = np.linalg.norm(np.diff(sim.positions, axis=0), axis=-1)
     assert steps.max() < 0.35
+
+
+def test_a_camera_with_its_own_image_size_gets_the_sensor_noise_on_that_image():
+    """Explicit intrinsics (here 320x240) used to fail against the sensor model's own 640x480."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+
+    scenario = parse_scenario({
+        "name": "small", "duration_s": 0.2, "seed": 1, "room": {"size_m": [6.0, 5.0, 2.8]},
+        "cameras": [{"name": "kinect", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8],
+                     "fx": 262.5, "fy": 262.5, "cx": 159.5, "cy": 119.5, "width": 320, "height": 240}],
+        "people": [{"segments": [{"motion": "walk", "position_m": [2.0, 3.2], "params": {"path_m": [[0, 0], [2.0, 0]]}}]}],
+    })
+    truth = Simulation(scenario).render_frame(0)
+    depth = truth.depth_m["kinect"]
+    assert depth.shape == (240, 320) and (depth > 0).mean() > 0.9
+    assert (truth.masks["kinect"] == 1).sum() > 100  # the person is in it

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +58,7 @@ def build_cameras(scenario: Scenario):
             camera = Camera(spec.name, k, look_at_transform(spec.position_m, spec.look_at_m))
         _check_looks_at_something(scenario, camera)
         cameras.append(camera)
-        sensors.append(model)
+        sensors.append(model if k == model.intrinsics else replace(model, intrinsics=k))  # the noise model on the camera's own image
     return cameras, sensors
 
 
