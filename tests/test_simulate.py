@@ -114,9 +114,6 @@ def test_the_example_scenario_in_the_readme_loads_and_renders(tmp_path):
 
 def test_a_camera_with_its_own_image_size_gets_the_sensor_noise_on_that_image():
     """Explicit intrinsics (here 320x240) used to fail against the sensor model's own 640x480."""
-    from occlupose.sim.scenario import parse_scenario
-    from occlupose.sim.simulate import Simulation
-
     scenario = parse_scenario({
         "name": "small", "duration_s": 0.2, "seed": 1, "room": {"size_m": [6.0, 5.0, 2.8]},
         "cameras": [{"name": "kinect", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8],
