@@ -217,13 +217,12 @@ def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndar
 class PersonTracker:
     """The body model and its particle filter for one label."""
 
-    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None = None,
-                 shape: BodyShape | None = None, surface: np.ndarray | None = None):
+    def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None,
+                 shape: BodyShape, surface: np.ndarray | None):
+        """heading : walking direction (yaw, rad) or None; shape : the body (see :meth:`Tracker._body`);
+        surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None."""
         self.id, self.config, self.cameras = label.id, config, cameras
-        self.heading = heading
-        self.shape = shape if shape is not None else BodyShape.from_dimensions(float(np.clip(
-            label.bbox_max_m[2] - config.floor_z_m + 0.03, 1.3, 2.1)))
-        self.surface = surface
+        self.heading, self.shape, self.surface = heading, shape, surface
         self._start(label, rng)
 
     def _start(self, label: Label, rng) -> None:
