@@ -57,3 +57,16 @@ def test_a_gigantic_integer_is_a_config_error_not_a_bare_value_error(tmp_path):
     path.write_text("[labelling]\nmin_cells = " + "9" * 5000 + "\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(path)
+
+
+def test_a_file_that_sets_one_key_keeps_every_other_default_of_the_tracker():
+    """A [tracker] section alone used to reset the likelihood to LikelihoodParams' own defaults
+    (the paper's function), silently turning the tracker's extensions off."""
+    from occlupose.config import config_from_dict
+    from occlupose.tracker import TrackerConfig
+
+    config = config_from_dict({"tracker": {"n_particles": 400}})
+    assert config.n_particles == 400
+    assert config.likelihood == TrackerConfig().likelihood and config.likelihood.occlusion_aware
+    assert config.grid == TrackerConfig().grid and config.occlusion == TrackerConfig().occlusion
+    assert config_from_dict({"likelihood": {"coarse_subsample": 8}}).likelihood.soft_silhouette

@@ -14,10 +14,6 @@ from pathlib import Path
 
 from ._validate import read_toml
 from .errors import OcclusionPoseError
-from .grid import GridConfig, HMMParams, ObservationParams
-from .hypotheses import LikelihoodParams
-from .labelling import LabellingParams
-from .occlusion import OcclusionParams
 from .tracker import TrackerConfig
 
 __all__ = ["ConfigError", "load_config", "config_from_dict", "defaults_toml"]
@@ -51,20 +47,19 @@ COMMENTS = {
                 "floor_z_m": "height of the floor in the world frame, m",
                 "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis"},
 }
-_SECTIONS = {"hmm": HMMParams, "observation": ObservationParams, "labelling": LabellingParams, "likelihood": LikelihoodParams,
-             "occlusion": OcclusionParams}
+_SECTIONS = ("hmm", "observation", "labelling", "likelihood", "occlusion")
 
 
 class ConfigError(OcclusionPoseError, ValueError):
     """A configuration file or dictionary is not valid."""
 
 
-def _build(cls, values: dict, section: str, skip=()):
-    names = [f.name for f in dataclasses.fields(cls) if f.name not in skip]
+def _build(defaults, values: dict, section: str, skip=()):
+    """``defaults`` (a frozen dataclass instance: the tracker's defaults) with ``values`` replaced."""
+    names = [f.name for f in dataclasses.fields(defaults) if f.name not in skip]
     unknown = sorted(set(values) - set(names))
     if unknown:
         raise ConfigError(f"[{section}]: unknown key {unknown[0]!r} (expected one of: {', '.join(names)})")
-    defaults = cls()
     for key, value in values.items():
         default = getattr(defaults, key)
         if default is not None and not isinstance(default, tuple) and type(value) is not type(default) and not (
@@ -84,14 +79,19 @@ def config_from_dict(data: dict) -> TrackerConfig:
     for name, section in data.items():
         if not isinstance(section, dict):
             raise ConfigError(f"[{name}] must be a table, got {type(section).__name__}")
-    built = {name: _build(cls, data.get(name, {}), name) for name, cls in _SECTIONS.items()}
-    grid = _build(GridConfig, {**data.get("grid", {}), "hmm": built["hmm"], "observation": built["observation"]}, "grid")
+    # every key left out keeps the tracker's default (TrackerConfig's, which for the likelihood are
+    # not LikelihoodParams' own: the tracker turns our extensions on)
+    base = TrackerConfig()
+    objects = {"hmm": base.grid.hmm, "observation": base.grid.observation, "labelling": base.labelling,
+               "likelihood": base.likelihood, "occlusion": base.occlusion}
+    built = {name: _build(objects[name], data.get(name, {}), name) for name in _SECTIONS}
+    grid = _build(base.grid, {**data.get("grid", {}), "hmm": built["hmm"], "observation": built["observation"]}, "grid")
     tracker = dict(data.get("tracker", {}))
     for key in ("n_particles", "n_layers", "body_height_m", "body_width_m"):
         if tracker.get(key) == 0:
             tracker[key] = None
     skip = ("grid", "labelling", "likelihood", "occlusion")
-    config = _build(TrackerConfig, tracker, "tracker", skip)
+    config = _build(base, tracker, "tracker", skip)
     try:
         config.filter_settings()
     except ValueError as exc:
