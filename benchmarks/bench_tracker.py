@@ -1,17 +1,23 @@
 """Tracker speed end to end (issue 4's target: OURS at the paper's settings >= 30 fps for one person).
 
-Run: ``cd benchmarks && ../.venv/bin/python bench_tracker.py [SEQUENCE_DIR]``. Without a sequence it
-renders the quick ``seq12_no_occlusion`` of the paper suite into a temporary folder first. It reads
-all frames into memory, then times ``Tracker.step`` per frame (stages 1, 2 and 3 separately) for
-each method, after a warm-up that compiles the kernels.
+Run: ``cd benchmarks && ../.venv/bin/python bench_tracker.py [--quick]``. It renders the quick
+``seq12_no_occlusion`` (one person, 640x480) and ``seq14_two_people_crossing`` (two people) of the
+paper suite into ``--cache`` (reused), reads all frames into memory, and times ``Tracker.step``
+per frame (stages 1, 2 and 3 separately) after a warm-up that compiles the kernels:
+
+1. each method at the paper's settings (OURS 200 x 5, APF 200 x 10, PS 2000), one person;
+2. OURS with 50 to 400 particles, one person;
+3. OURS with one person and with two.
+
+Times are medians over the frames in which every person of the scene is tracked.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
-import tempfile
 import time
 from pathlib import Path
 
@@ -24,45 +30,69 @@ from occlupose.tracker import Tracker, TrackerConfig
 from bench_stages12 import cpu_name
 
 
-def sequence_dir(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
+def sequence(name: str, cache: Path) -> Path:
     from occlupose.sim.simulate import simulate
     from occlupose.sim.suite import suite_scenarios
 
-    scenario = {s.name: s for s in suite_scenarios("paper", quick=True)}["seq12_no_occlusion"]
-    return simulate(scenario, Path(tempfile.mkdtemp()) / scenario.name, progress=False)
+    folder = cache / name
+    if not (folder / "sequence.toml").exists():
+        scenario = {s.name: s for s in suite_scenarios("paper", quick=True)}[name]
+        simulate(scenario, folder, progress=False)
+    return folder
+
+
+def timed(reader, frames, config: TrackerConfig, people: int) -> tuple[np.ndarray, int]:
+    """Median (stage 1, stage 2, stage 3, total) ms over the frames with ``people`` tracked, and their count."""
+    warm = Tracker(reader.cameras, reader.info.grid, config, seed=0, fps=reader.info.fps)
+    for frame in frames[:40]:
+        warm.step(frame.depth_m, frame.index)
+    tracker = Tracker(reader.cameras, reader.info.grid, config, seed=0, fps=reader.info.fps)
+    rows = []
+    for frame in frames:
+        t0 = time.perf_counter()
+        out = tracker.step(frame.depth_m, frame.index)
+        total = time.perf_counter() - t0
+        if len(out.people) >= people:
+            rows.append([out.seconds["stage1"], out.seconds["stage2"], out.seconds["stage3"], total])
+    return np.median(np.array(rows), axis=0) * 1e3, len(rows)
+
+
+def row(label: str, ms: np.ndarray, n: int) -> str:
+    return f"| {label} | {ms[0]:.1f} | {ms[1]:.1f} | {ms[2]:.1f} | {ms[3]:.1f} | {1000 / ms[3]:.1f} | {n} |"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sequence", nargs="?")
+    parser.add_argument("--cache", type=Path, default=Path("/tmp/occlupose-quick-suite"))
+    parser.add_argument("--quick", action="store_true", help="the paper settings of each method only")
     parser.add_argument("--methods", nargs="+", default=["ours", "apf", "ps"])
+    parser.add_argument("--config", help="a TOML configuration (occlupose config --defaults); its method is overridden")
     args = parser.parse_args()
-    reader = open_sequence(sequence_dir(args.sequence))
-    frames = list(reader)
+    args.cache.mkdir(parents=True, exist_ok=True)
+    one = open_sequence(sequence("seq12_no_occlusion", args.cache))
+    one_frames = list(one)
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores, numba {numba.__version__} with {numba.get_num_threads()} threads; "
-          f"{len(frames)} frames of {reader.folder.name}")
-    print("| method | stage 1 | stage 2 | stage 3 | total | fps |")
-    print("|---|---|---|---|---|---|")
+          f"640x480, {len(one_frames)} frames")
+    header = "| run | stage 1 ms | stage 2 ms | stage 3 ms | total ms | fps | frames |\n|---|---|---|---|---|---|---|"
+    print(header)
+    base = TrackerConfig()
+    if args.config:
+        from occlupose.config import load_config
+
+        base = load_config(args.config)
+        print(f"configuration: {args.config}")
     for method in args.methods:
-        warm = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0, fps=reader.info.fps)
-        for frame in frames[:20]:
-            warm.step(frame.depth_m, frame.index)
-        tracker = Tracker(reader.cameras, reader.info.grid, TrackerConfig(method=method), seed=0, fps=reader.info.fps)
-        stages, totals = [], []
-        for frame in frames:
-            t0 = time.perf_counter()
-            out = tracker.step(frame.depth_m, frame.index)
-            totals.append(time.perf_counter() - t0)
-            if out.people:
-                stages.append([out.seconds["stage1"], out.seconds["stage2"], out.seconds["stage3"]])
-        s = np.median(np.array(stages), axis=0) * 1e3
-        tracked = np.array(totals)[-len(stages):]
-        total = np.median(tracked) * 1e3
-        print(f"| {method} | {s[0]:.1f} ms | {s[1]:.1f} ms | {s[2]:.1f} ms | {total:.1f} ms | {1000 / total:.1f} |")
+        ms, n = timed(one, one_frames, dataclasses.replace(base, method=method), 1)
+        print(row(f"{method}, paper settings, 1 person", ms, n), flush=True)
+    if not args.quick:
+        for particles in (50, 100, 400):
+            ms, n = timed(one, one_frames, dataclasses.replace(base, n_particles=particles), 1)
+            print(row(f"ours, {particles} particles x 5 layers, 1 person", ms, n), flush=True)
+        two = open_sequence(sequence("seq14_two_people_crossing", args.cache))
+        ms, n = timed(two, list(two), base, 2)
+        print(row("ours, paper settings, 2 people (seq14)", ms, n), flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak memory {peak:.0f} MB; medians over the frames with a tracked person")
+    print(f"peak memory (resident, whole run) {peak:.0f} MB")
 
 
 if __name__ == "__main__":
