@@ -1,8 +1,9 @@
-"""Stage 3 wiring (issue 4, in progress): occlusion state machine, still-person feedback, tracker runs."""
+"""Stage 3 wiring: occlusion state machine, still-person feedback, the tracker's rules, tracker runs."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from occlupose.body import N_PARTS, PART_NAMES, BodyShape, forward_kinematics, neutral_pose, part_spheres
 from occlupose.camera import Camera, Intrinsics
@@ -120,8 +121,6 @@ def test_cli_track_writes_one_json_line_per_frame(tmp_path, capsys):
 
 
 def test_the_configuration_and_the_tracker_reject_bad_values():
-    import pytest
-
     for bad in ({"min_person_cells": -1}, {"heading_prior": -1.0}, {"body_height_m": 3.0}, {"body_width_m": 0.05},
                 {"method": "kalman"}, {"floor_z_m": float("nan")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
@@ -138,16 +137,10 @@ def test_the_walking_direction_uses_the_recording_frame_rate_and_formed_labels_o
     at_30 = Tracker([CAM], BOX, TrackerConfig(), fps=30.0)
     at_5 = Tracker([CAM], BOX, TrackerConfig(), fps=5.0)
     walking = _history(6, 0.03)  # 3 cm a frame: 0.9 m/s at 30 fps, 0.15 m/s at 5 fps
-    assert at_30._heading(walking) == pytest_approx(0.0)
+    assert at_30._heading(walking) == pytest.approx(0.0, abs=1e-9)
     assert at_5._heading(walking) is None  # too slow to tell at 5 fps
     forming = _history(6, 0.03, cells=50)  # a label still growing is not a walking person yet
     assert at_30._heading(forming) is None
-
-
-def pytest_approx(value):
-    import pytest
-
-    return pytest.approx(value, abs=1e-9)
 
 
 def test_the_body_is_sized_from_the_label_unless_configured():
