@@ -222,10 +222,10 @@ class PersonTracker:
         """heading : walking direction (yaw, rad) or None; shape : the body (see :meth:`Tracker._body`);
         surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None."""
         self.id, self.config, self.cameras = label.id, config, cameras
-        self.heading, self.shape, self.surface = heading, shape, surface
-        self._start(label, rng)
+        self.heading, self.shape = heading, shape
+        self._start(label, rng, surface)
 
-    def _start(self, label: Label, rng) -> None:
+    def _start(self, label: Label, rng, surface: np.ndarray | None) -> None:
         """Place a standing pose at the label, facing where it walks (else the cameras)."""
         config, cameras = self.config, self.cameras
         self.paused_frames = self.turned_frames = 0
@@ -233,7 +233,7 @@ class PersonTracker:
         # the paper starts at the label's centre of mass. The label's cells spread behind the
         # measured surface (the sensor noise bands), and its centre with them; the median measured
         # point of its pixels is the visible surface, and the body's axis is one torso radius behind it
-        seen = label.centre_m if self.surface is None else self.surface
+        seen = label.centre_m if surface is None else surface
         towards = eye[:2] - seen[:2]
         towards /= max(np.linalg.norm(towards), 1e-9)
         root_xy = seen[:2] - self.shape.radii()[0, 0] * towards
@@ -250,7 +250,6 @@ class PersonTracker:
         self.confidence = 0.0
 
     def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None) -> PersonEstimate:
-        self.surface = surface_point(grid.cameras, depth_m, masks, label.id)
         delta = np.zeros(3)
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
@@ -263,7 +262,7 @@ class PersonTracker:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
-            self._start(label, rng)
+            self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
@@ -286,7 +285,7 @@ class PersonTracker:
             turned = self.heading is not None and np.cos(self.pose[3] - self.heading) < -0.5
             self.turned_frames = self.turned_frames + 1 if turned else 0
             if self.turned_frames >= TURNED_FRAMES:
-                self._start(label, rng)
+                self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
         joints = forward_kinematics(self.pose[None], self.shape).joints[0]
         return PersonEstimate(self.id, joints, joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused)
