@@ -123,6 +123,37 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _cmd_evaluate(args) -> int:
+    import os
+    import shlex
+    import time
+
+    from .config import load_config
+    from .evaluation import EvaluationError, MetricParams, config_with, evaluate
+    from .evaluation.report import summary_text
+    from .tracker import TrackerConfig
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    try:
+        config = config_with(load_config(args.config) if args.config else TrackerConfig(), args.particles, args.layers)
+        config.filter_settings()
+        params = MetricParams(fail_error_m=args.fail_cm / 100.0, fail_duration_s=args.fail_s)
+    except EvaluationError:
+        raise
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from None
+    options = [("--methods", ",".join(methods)), ("--runs", args.runs), ("--out", args.out), ("--particles", args.particles),
+               ("--layers", args.layers), ("--config", args.config), ("--seed-base", args.seed_base)]
+    command = shlex.join(["occlupose", "evaluate", *args.dirs] + [str(v) for o in options if o[1] is not None for v in o])
+    started = time.perf_counter()
+    done = evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, args.jobs or os.cpu_count() or 1,
+                    args.scheduler, not args.quiet, params, command=command)
+    print(summary_text(done.rows))
+    print(f"{done.computed} jobs run, {done.reused} reused, in {time.perf_counter() - started:.1f} s; "
+          f"report: {done.out_dir}/table1.md, table1.csv, per_joint.csv, timing.csv, report.html")
+    return 0
+
+
 def _demo_seconds(text: str) -> float:
     from .demo import MAX_SECONDS, MIN_SECONDS
 
@@ -179,6 +210,24 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--motion-dir", default=None, help="folder of the suite's motion files (default: ../shared/data/motion when present)")
     simulate.add_argument("--quiet", action="store_true")
     simulate.set_defaults(func=_cmd_simulate)
+    evaluate = sub.add_parser("evaluate", help="track sequences with ground truth with several methods and runs and "
+                                               "report the paper's Table I (Markdown, CSV, HTML with plots)")
+    evaluate.add_argument("dirs", nargs="+", metavar="SUITE_OR_SEQUENCE_DIR",
+                          help="a sequence folder (with sequence.toml) or a folder of them (e.g. occlupose simulate --suite paper)")
+    evaluate.add_argument("--methods", default="ours,apf,ps", help="comma-separated, among ours, apf, ps (default: all three)")
+    evaluate.add_argument("--runs", type=int, default=3, help="runs per sequence and method; run r uses seed SEED_BASE + r (default: 3)")
+    evaluate.add_argument("--out", required=True, help="report folder; results are kept in OUT/runs and reused by a later call")
+    evaluate.add_argument("--jobs", type=int, default=None, help="worker processes (default: the number of CPUs; 1: in this process)")
+    evaluate.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler to run the jobs on "
+                                                           "(needs occlupose[cluster])")
+    evaluate.add_argument("--particles", type=int, default=None, help="particles (default: each method's paper setting)")
+    evaluate.add_argument("--layers", type=int, default=None, help="annealing layers (ours, apf; default: the paper's)")
+    evaluate.add_argument("--config", default=None, help="a TOML configuration (see `occlupose config --defaults`); its method is replaced")
+    evaluate.add_argument("--seed-base", type=int, default=0, help="seed of run 0 (default: 0)")
+    evaluate.add_argument("--fail-cm", type=float, default=30.0, help="STATUS is FAIL when D stays above this (cm) ... (default: 30)")
+    evaluate.add_argument("--fail-s", type=float, default=2.0, help="... for more than this many seconds in a row (default: 2)")
+    evaluate.add_argument("--quiet", action="store_true", help="no progress bar")
+    evaluate.set_defaults(func=_cmd_evaluate)
     return parser
 
 

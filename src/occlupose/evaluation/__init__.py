@@ -1,0 +1,57 @@
+"""``occlupose evaluate``: paper section IV on any sequences with ground truth (issue 5).
+
+Every (sequence, method, run) is tracked (:mod:`.runner`: resumable, in a process pool or on a Dask
+cluster), scored (:mod:`.metrics`: the paper's D, mu, sigma and percentages, and an automatic
+STATUS) and reported (:mod:`.report`: Table I as Markdown and CSV, per-joint errors, an HTML page
+with plots and the paper's own Table I).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..tracker import TrackerConfig
+from .metrics import MetricParams
+from .runner import EvaluationError, build_jobs, find_sequences, read_result, result_path, run_jobs
+
+__all__ = ["evaluate", "Evaluation", "MetricParams", "EvaluationError"]
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """What :func:`evaluate` did: the Table I rows, the jobs computed and reused, the report folder."""
+
+    rows: list
+    computed: int
+    reused: int
+    out_dir: Path
+
+
+def evaluate(paths, out_dir, methods=("ours", "apf", "ps"), runs: int = 3, config: TrackerConfig = TrackerConfig(),
+             seed_base: int = 0, n_jobs: int | None = None, scheduler: str | None = None, progress: bool = True,
+             params: MetricParams = MetricParams(), extra_sections=(), command: str | None = None) -> Evaluation:
+    """Track every sequence of ``paths`` (sequence folders or folders of them) with every method
+    ``runs`` times (seeds ``seed_base + r``), store the results in ``out_dir/runs`` and write the report.
+
+    ``config`` is the tracker configuration (its method is replaced by each of ``methods``);
+    ``extra_sections`` are (title, Markdown or HTML) pairs appended to ``report.html``.
+    """
+    from .report import write_report
+
+    sequences = find_sequences(paths)
+    jobs = build_jobs(sequences, methods, runs, config, seed_base)
+    out = Path(out_dir)
+    computed, reused = run_jobs(jobs, out / "runs", n_jobs, scheduler, progress)
+    results = {}
+    for job in jobs:
+        results.setdefault((job.sequence, job.method), []).append(read_result(result_path(out / "runs", job)))
+    rows = write_report(out, results, params, extra_sections, {s.name: s for s in sequences}, command)
+    return Evaluation(rows, computed, reused, out)
+
+
+def config_with(config: TrackerConfig, particles: int | None, layers: int | None) -> TrackerConfig:
+    """``config`` with the particle and layer counts replaced where given."""
+    overrides = {k: v for k, v in (("n_particles", particles), ("n_layers", layers)) if v is not None}
+    return dataclasses.replace(config, **overrides)

@@ -1,0 +1,224 @@
+"""The scores of paper section IV, as pure functions of per-frame, per-joint errors.
+
+Per frame, D(X_t, X^_t) is the mean over the joints of the Euclidean distance between the true and
+the estimated joint (metres). Per sequence: mu and sigma of D over the frames (sigma with 1/T, as
+in the paper), and the percentage of frames with D under 10, 15 and 20 cm and over 20 cm.
+
+Frames where a person is present in the ground truth but nobody is tracked (no live estimate)
+have no D. They are counted among the frames **over 20 cm** (and in none of the "under"
+columns), so the four percentages are over every frame where the person is present and
+``under20 + over20 = 100``; they are also reported on their own (``untracked_pct``). mu and sigma
+are over the tracked frames only.
+
+STATUS, which the paper judged by eye, is automatic here: **FAIL** when D exceeds
+``fail_error_m`` (30 cm) for more than ``fail_duration_s`` (2 s) of consecutive frames in which
+the person is present (untracked frames count as over; frames where the person is absent end a
+run), else **OK**. A run of exactly ``fail_duration_s`` is OK; D equal to ``fail_error_m`` is not
+over.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..joints import N_JOINTS
+
+__all__ = ["MetricParams", "SequenceScores", "RunsSummary", "frame_error", "longest_bad_run_s", "score_sequence",
+           "joint_error", "summarise_runs", "occlusion_intervals", "SCORE_FIELDS"]
+
+
+@dataclass(frozen=True)
+class MetricParams:
+    """Thresholds of the scores (paper IV's 10, 15, 20 cm; the FAIL criterion is ours)."""
+
+    bins_m: tuple[float, float, float] = (0.10, 0.15, 0.20)
+    fail_error_m: float = 0.30
+    fail_duration_s: float = 2.0
+
+    def __post_init__(self):
+        bins = tuple(float(b) for b in self.bins_m)
+        if len(bins) != 3 or not 0 < bins[0] < bins[1] < bins[2] or not math.isfinite(bins[2]):
+            raise ValueError(f"Expected bins_m three increasing distances > 0 (metres), got {self.bins_m!r}")
+        object.__setattr__(self, "bins_m", bins)
+        for name in ("fail_error_m", "fail_duration_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"Expected {name} a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SequenceScores:
+    """The scores of one run on one sequence; percentages of the present frames, errors in cm."""
+
+    frames: int  # (frame, person) pairs where the person is present
+    untracked: int  # of those, how many had no estimate
+    under10_pct: float
+    under15_pct: float
+    under20_pct: float
+    over20_pct: float  # untracked frames included
+    untracked_pct: float
+    mean_cm: float  # over the tracked frames (NaN when none)
+    std_cm: float
+    longest_bad_s: float  # longest run over fail_error_m (untracked included)
+    failed: bool
+
+    @property
+    def status(self) -> str:
+        return "FAIL" if self.failed else "OK"
+
+
+#: The numeric scores averaged over runs (everything but the counts and the status).
+SCORE_FIELDS = ("under10_pct", "under15_pct", "under20_pct", "over20_pct", "untracked_pct", "mean_cm", "std_cm", "longest_bad_s")
+
+
+@dataclass(frozen=True)
+class RunsSummary:
+    """Scores over several runs: the mean, min and max over runs of each of :data:`SCORE_FIELDS`."""
+
+    runs: int
+    failed_runs: int
+    frames: int  # per run (the same in every run)
+    mean: dict
+    min: dict
+    max: dict
+
+    @property
+    def status(self) -> str:
+        """FAIL when any run failed."""
+        return "FAIL" if self.failed_runs else "OK"
+
+
+def _as_frames_people(array: np.ndarray, name: str, trailing: tuple) -> np.ndarray:
+    array = np.asarray(array)
+    if array.ndim == 1 + len(trailing):
+        array = array[:, None]
+    if array.ndim != 2 + len(trailing) or array.shape[2:] != trailing:
+        raise ValueError(f"Expected {name} with shape (F, {', '.join(map(str, trailing)) or '...'}) or (F, P, ...), got {array.shape}")
+    return array
+
+
+def frame_error(errors_m, joints_mask=None) -> np.ndarray:
+    """D per frame: the mean of the per-joint errors over the selected joints.
+
+    errors_m : (F, 15) or (F, P, 15) metres, NaN where the person is untracked or absent
+    joints_mask : same shape, bool, optional: the joints to average (e.g. the visible ones)
+    Returns (F,) or (F, P) metres; NaN where any selected error is NaN or no joint is selected.
+    """
+    errors = np.asarray(errors_m, dtype=float)
+    if errors.ndim not in (2, 3) or errors.shape[-1] != N_JOINTS:
+        raise ValueError(f"Expected errors_m with shape (F, {N_JOINTS}) or (F, P, {N_JOINTS}), got {errors.shape}")
+    mask = np.ones(errors.shape, bool) if joints_mask is None else np.asarray(joints_mask, dtype=bool)
+    if mask.shape != errors.shape:
+        raise ValueError(f"Expected joints_mask with the shape of errors_m {errors.shape}, got {mask.shape}")
+    count = mask.sum(axis=-1)
+    total = np.where(mask, errors, 0.0).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan)
+
+
+def longest_bad_run_s(D_m, present, fps: float, threshold_m: float) -> float:
+    """Longest run (seconds, frames / fps) of consecutive present frames with D over ``threshold_m``
+    or untracked (NaN); a frame where the person is absent ends a run.
+
+    D_m : (F,) or (F, P) metres; present : same shape, bool. With P people, the longest of their runs.
+    """
+    D = _as_frames_people(np.asarray(D_m, dtype=float), "D_m", ())
+    present = _as_frames_people(np.asarray(present, dtype=bool), "present", ())
+    if present.shape != D.shape:
+        raise ValueError(f"Expected present with the shape of D_m {D.shape}, got {present.shape}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
+        raise ValueError(f"Expected fps > 0, got {fps!r}")
+    with np.errstate(invalid="ignore"):
+        bad = present & ~(D <= threshold_m)  # NaN (untracked) is bad
+    longest = 0
+    for column in bad.T:
+        run = 0
+        for value in column:
+            run = run + 1 if value else 0
+            longest = max(longest, run)
+    return longest / fps
+
+
+def score_sequence(D_m, present, fps: float, params: MetricParams = MetricParams()) -> SequenceScores:
+    """The paper's scores of one run (IV) and our status.
+
+    D_m : (F,) or (F, P) metres, NaN where untracked (or absent); present : same shape, bool.
+    """
+    D = _as_frames_people(np.asarray(D_m, dtype=float), "D_m", ())
+    present = _as_frames_people(np.asarray(present, dtype=bool), "present", ())
+    if present.shape != D.shape:
+        raise ValueError(f"Expected present with the shape of D_m {D.shape}, got {present.shape}")
+    values = D[present]
+    tracked = values[np.isfinite(values)]
+    n, n_untracked = values.size, int(values.size - tracked.size)
+    pct = (lambda k: 100.0 * k / n) if n else (lambda k: math.nan)
+    b10, b15, b20 = params.bins_m
+    longest = longest_bad_run_s(D, present, fps, params.fail_error_m)
+    return SequenceScores(
+        frames=int(n), untracked=n_untracked,
+        under10_pct=pct(int((tracked < b10).sum())), under15_pct=pct(int((tracked < b15).sum())),
+        under20_pct=pct(int((tracked < b20).sum())), over20_pct=pct(int((tracked >= b20).sum()) + n_untracked),
+        untracked_pct=pct(n_untracked),
+        mean_cm=100.0 * float(tracked.mean()) if tracked.size else math.nan,
+        std_cm=100.0 * float(tracked.std()) if tracked.size else math.nan,
+        longest_bad_s=longest, failed=longest > params.fail_duration_s)
+
+
+def joint_error(errors_m, joints_mask=None) -> np.ndarray:
+    """Mean error per joint (metres) over the frames where it is scored (finite and selected).
+
+    errors_m : (F, 15) or (F, P, 15); joints_mask : same shape, bool, optional. Returns (15,), NaN
+    for a joint never scored.
+    """
+    shape = np.shape(errors_m)
+    if len(shape) not in (2, 3) or shape[-1] != N_JOINTS:
+        raise ValueError(f"Expected errors_m with shape (F, {N_JOINTS}) or (F, P, {N_JOINTS}), got {shape}")
+    errors = np.asarray(errors_m, dtype=float).reshape(-1, N_JOINTS)
+    mask = np.isfinite(errors)
+    if joints_mask is not None:
+        if np.shape(joints_mask) != shape:
+            raise ValueError(f"Expected joints_mask with the shape of errors_m {shape}, got {np.shape(joints_mask)}")
+        mask &= np.asarray(joints_mask, dtype=bool).reshape(-1, N_JOINTS)
+    count = mask.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, np.where(mask, errors, 0.0).sum(axis=0) / count, np.nan)
+
+
+def summarise_runs(scores) -> RunsSummary:
+    """Mean, min and max over runs of each score (NaN scores, e.g. a run that tracked nothing, are
+    left out of the mean, min and max of that score)."""
+    scores = list(scores)
+    if not scores or not all(isinstance(s, SequenceScores) for s in scores):
+        raise ValueError(f"Expected one or more SequenceScores, got {[type(s).__name__ for s in scores]}")
+    frames = {s.frames for s in scores}
+    if len(frames) != 1:
+        raise ValueError(f"Expected the runs to score the same frames, got frame counts {sorted(frames)}")
+    table = {name: np.array([getattr(s, name) for s in scores], dtype=float) for name in SCORE_FIELDS}
+
+    def reduce(fn):
+        return {k: float(fn(v[np.isfinite(v)])) if np.isfinite(v).any() else math.nan for k, v in table.items()}
+
+    return RunsSummary(len(scores), sum(s.failed for s in scores), frames.pop(), reduce(np.mean), reduce(np.min), reduce(np.max))
+
+
+def occlusion_intervals(visible, present, min_hidden: int = 8) -> list[tuple[int, int]]:
+    """Frame intervals ``[start, end)`` where the person is present and at least ``min_hidden`` of
+    their 15 true joints are hidden.
+
+    visible : (F, 15) bool, the ground truth's per-joint visibility (seen by some camera);
+    present : (F,) bool. The default, 8, is "more than half of the joints": the simulator's
+    visibility test also hides joints inside the body (the torso, the neck), so ``min_hidden=1``
+    would shade nearly every frame.
+    """
+    visible = np.asarray(visible, dtype=bool)
+    present = np.asarray(present, dtype=bool)
+    if visible.ndim != 2 or visible.shape[1] != N_JOINTS or present.shape != visible.shape[:1]:
+        raise ValueError(f"Expected visible (F, {N_JOINTS}) and present (F,), got {visible.shape} and {present.shape}")
+    if isinstance(min_hidden, bool) or not isinstance(min_hidden, int) or not 1 <= min_hidden <= N_JOINTS:
+        raise ValueError(f"Expected min_hidden an integer in 1..{N_JOINTS}, got {min_hidden!r}")
+    occluded = np.concatenate([[False], present & ((~visible).sum(axis=1) >= min_hidden), [False]])
+    edges = np.flatnonzero(np.diff(occluded.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
