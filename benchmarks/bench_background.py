@@ -92,7 +92,7 @@ def main() -> None:
         print(f"rendered {scenario.name} ({scenario.n_frames} frames) in {time.perf_counter() - t0:.0f} s")
     t0 = time.perf_counter()
     behaviours = background_behaviours(folder, scenario, tuned=tuned)
-    print(f"\nchair scenario (empty room, chair moved at 20 s over 1.5 s, 10 s after; empty room = frames 30-599), "
+    print(f"\nchair scenario (empty room, 30 s, the chair moved at 20 s over 1.5 s: 255 frames after; empty room = frames 30-599), "
           f"{time.perf_counter() - t0:.0f} s\n")
     print(behaviour_table_markdown(behaviours, scenario.fps))
     print(f"total {time.perf_counter() - started:.0f} s")

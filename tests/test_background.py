@@ -169,6 +169,13 @@ def test_tuning_picks_the_best_of_its_trials(walk_in):
         tune_subtractor("mog2", [walk_in], {"history": (500,)})
 
 
+def test_tuning_ties_go_to_opencvs_defaults(walk_in):
+    # with a fixed learning rate MOG2's history changes nothing: the default 500 is reported
+    space = {"history": (150, 500), "threshold": (16.0,), "learning_rate": (0.01,), "opening_px": (0,)}
+    result = tune_subtractor("mog2", [walk_in], space)
+    assert result.trials[0][1] == result.trials[1][1] and result.best.history == 500
+
+
 def test_subtractors_keep_their_model_across_frames_without_the_grid(walk_in):
     """Regression (issue 5): without an HMM method, every frame re-created the subtractors, so every
     frame was OpenCV's first (all foreground)."""

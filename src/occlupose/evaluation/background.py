@@ -119,10 +119,11 @@ TUNED = {
 #: The quick paper suite's sequences the search is run on; the others are held out.
 TUNING_SEQUENCES = ("seq03_enter_leave_occlusion", "seq06_walk_among_chairs", "seq11_walk_past_low_box")
 #: The grid searched per kind: history, threshold, learning rate, opening.
+#: MOG2's history only sets its automatic rate, 1 / min(2 n, history) after n frames.
 SEARCH_SPACE = {
-    "mog2": {"history": (50, 150, 500), "threshold": (4.0, 9.0, 16.0, 36.0), "learning_rate": (-1.0, 0.002, 0.01),
+    "mog2": {"history": (150, 500), "threshold": (2.0, 4.0, 9.0, 16.0), "learning_rate": (-1.0, 0.0005, 0.002, 0.01),
              "opening_px": (0, 3, 5)},
-    "knn": {"history": (50, 150, 500), "threshold": (25.0, 100.0, 400.0), "learning_rate": (-1.0, 0.002, 0.01),
+    "knn": {"history": (150, 500, 1500), "threshold": (9.0, 25.0, 100.0, 400.0), "learning_rate": (-1.0, 0.002, 0.01),
             "opening_px": (0, 3, 5)},
 }
 
@@ -353,7 +354,9 @@ def tune_subtractor(kind: str, sequence_dirs, space=None, max_depth_m: float = 8
                     for k in totals:
                         totals[k] += _counts(_open(raw, k), truths[name], images[name] > 0)
         trials += [(replace(base, opening_px=k), mask_scores(*(int(v) for v in counts))[2]) for k, counts in totals.items()]
-    best, best_f1 = max(trials, key=lambda t: -1.0 if math.isnan(t[1]) else t[1])
+    default = SubtractorParams(kind, threshold=_OPENCV_DEFAULT_THRESHOLD[kind], max_depth_m=max_depth_m)
+    as_default = lambda p: sum(getattr(p, k) == getattr(default, k) for k in keys)  # ties go to OpenCV's defaults
+    best, best_f1 = max(trials, key=lambda t: (-1.0 if math.isnan(t[1]) else t[1], as_default(t[0])))
     return TuningResult(best, best_f1, tuple(trials))
 
 
