@@ -200,6 +200,26 @@ def test_jobs_use_seed_base_plus_run():
         build_jobs(["/x/s1"], ["ours", "pso"], 1)
     with pytest.raises(EvaluationError, match="Expected runs an integer >= 1, got 0"):
         build_jobs(["/x/s1"], ["ours"], 0)
+    layered = build_jobs(["/x/s1"], ["apf", "ps"], 1, TrackerConfig(n_particles=30, n_layers=2))
+    assert [(j.method, j.config.n_layers) for j in layered] == [("apf", 2), ("ps", None)]  # PS has no layers
+    with pytest.raises(EvaluationError, match="ours: Expected"):
+        build_jobs(["/x/s1"], ["ours"], 1, TrackerConfig(n_particles=-3))
+
+
+def test_a_person_is_in_view_when_the_torso_projects_inside_some_image():
+    from occlupose.camera import Camera, Intrinsics
+    from occlupose.evaluation.runner import in_view
+
+    camera = Camera.look_at("c", Intrinsics(100.0, 100.0, 49.5, 39.5, 100, 80), (0, 0, 1), (0, 5, 1))
+    truth = np.full((5, 1, 15, 3), np.nan)
+    truth[0, 0] = (0.0, 3.0, 1.0)  # straight ahead
+    truth[1, 0] = (0.0, -3.0, 1.0)  # behind the camera
+    truth[2, 0] = (2.0, 3.0, 1.0)  # beyond the left/right edge (u = 49.5 + 100 * 2 / 3)
+    truth[3, 0] = (0.0, 3.0, 1.0)
+    truth[3, 0, 2] = np.nan  # torso unknown: the known joints' mean
+    assert in_view([camera], truth)[:, 0].tolist() == [True, False, False, True, False]
+    side = Camera.look_at("side", camera.intrinsics, (4, 3, 1), (0, 3, 1))
+    assert in_view([camera, side], truth)[:, 0].tolist() == [True, False, True, True, False]
 
 
 # ----------------------------------------------------------------------------------- end to end
@@ -274,8 +294,8 @@ def test_corrupt_or_stale_results_are_recomputed(reference, suite, tmp_path):
     done = evaluate([suite], out, ("ours", "apf"), 2, config_with(TrackerConfig(), 30, 2), progress=False)
     assert (done.computed, done.reused) == (1, 7)
     assert all((out / name).read_bytes() == (reference / name).read_bytes() for name in TABLES)
-    changed = evaluate([suite / SEQUENCES[0]], out, ("ours",), 1, config_with(TrackerConfig(), 31, 2), progress=False)
-    assert (changed.computed, changed.reused) == (1, 0)  # other particles: other parameters
+    changed = evaluate([suite / SEQUENCES[0]], out, ("ours", "ps"), 1, config_with(TrackerConfig(), 31, 2), progress=False)
+    assert (changed.computed, changed.reused) == (2, 0)  # other particles: other parameters; PS runs without layers
     assert read_result(out / "runs" / f"{SEQUENCES[0]}__ours__run0.npz").params["config"]["n_particles"] == 31
 
 
@@ -297,11 +317,12 @@ def test_sigkill_and_restart_lose_nothing_and_give_the_same_report(reference, su
         assert read_result(out / "runs" / name).params["method"] in ("ours", "apf")  # complete files only
     restarted = subprocess.run(command + ["--jobs", "2"], env=env, capture_output=True, text=True, timeout=300)
     assert restarted.returncode == 0, restarted.stderr
-    assert f"{8 - len(finished)} jobs run, {len(finished)} reused" in restarted.stdout
+    assert f"{8 - len(finished)} jobs run, {len(finished)} reused" in restarted.stdout, (finished, restarted.stdout[-200:])
     assert all((out / "runs" / name).read_bytes() == data for name, data in kept.items())  # nothing redone
     assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(p.name for p in (reference / "runs").iterdir())
     for name in TABLES:  # same seeds, same poses: in this process, in a killed one and in a process pool
-        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+        ours, theirs = (out / name).read_text().splitlines(), (reference / name).read_text().splitlines()
+        assert ours == theirs, (name, finished, [(a, b) for a, b in zip(ours, theirs) if a != b][:3])
 
 
 def test_the_dask_path_gives_the_same_results(reference, suite, tmp_path):
@@ -330,3 +351,21 @@ def test_bad_arguments_are_one_line_errors(suite, tmp_path, capsys):
     assert "Expected fail_error_m a finite number > 0" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "none"), "--out", str(tmp_path), "--quiet"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_failing_job_is_named_and_the_finished_ones_are_kept(suite, tmp_path, monkeypatch):
+    from occlupose.evaluation import runner
+
+    real, calls = runner.track_job, []
+
+    def fails_second(job):
+        if calls:
+            raise RuntimeError("boom")
+        calls.append(job.key)
+        return real(job)
+
+    monkeypatch.setattr(runner, "track_job", fails_second)
+    name = SEQUENCES[0]
+    with pytest.raises(EvaluationError, match=rf"job {name}__ours__run1 failed: RuntimeError: boom \(the finished results are kept"):
+        evaluate([suite / name], tmp_path, ("ours",), 2, config_with(TrackerConfig(), 30, 2), n_jobs=1, progress=False)
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == [f"{name}__ours__run0.npz"]

@@ -136,7 +136,6 @@ def _cmd_evaluate(args) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     try:
         config = config_with(load_config(args.config) if args.config else TrackerConfig(), args.particles, args.layers)
-        config.filter_settings()
         params = MetricParams(fail_error_m=args.fail_cm / 100.0, fail_duration_s=args.fail_s)
     except EvaluationError:
         raise
@@ -221,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler to run the jobs on "
                                                            "(needs occlupose[cluster])")
     evaluate.add_argument("--particles", type=int, default=None, help="particles (default: each method's paper setting)")
-    evaluate.add_argument("--layers", type=int, default=None, help="annealing layers (ours, apf; default: the paper's)")
+    evaluate.add_argument("--layers", type=int, default=None, help="annealing layers of ours and apf (ps has none; default: the paper's)")
     evaluate.add_argument("--config", default=None, help="a TOML configuration (see `occlupose config --defaults`); its method is replaced")
     evaluate.add_argument("--seed-base", type=int, default=0, help="seed of run 0 (default: 0)")
     evaluate.add_argument("--fail-cm", type=float, default=30.0, help="STATUS is FAIL when D stays above this (cm) ... (default: 30)")

@@ -4,7 +4,9 @@ Per frame, D(X_t, X^_t) is the mean over the joints of the Euclidean distance be
 the estimated joint (metres). Per sequence: mu and sigma of D over the frames (sigma with 1/T, as
 in the paper), and the percentage of frames with D under 10, 15 and 20 cm and over 20 cm.
 
-Frames where a person is present in the ground truth but nobody is tracked (no live estimate)
+A person is *present* in a frame when the ground truth has them and their torso is in some
+camera's field of view (the runner's ``in_view``; hidden behind furniture counts as present,
+outside every image does not). Frames where a person is present but nobody is tracked (no live estimate)
 have no D. They are counted among the frames **over 20 cm** (and in none of the "under"
 columns), so the four percentages are over every frame where the person is present and
 ``under20 + over20 = 100``; they are also reported on their own (``untracked_pct``). mu and sigma

@@ -186,7 +186,8 @@ def _definitions(params: MetricParams) -> str:
     b10, b15, b20 = (round(100 * b) for b in params.bins_m)
     return (f"Per frame, D is the mean over the 15 joints of the Euclidean distance between the true joint and the "
             f"estimated person nearest the true one (paper IV); mean and std are over the frames where the person is "
-            f"tracked. The percentages are over every frame where the person is present: a frame where nobody is "
+            f"tracked. The percentages are over every frame where the person is present (in the ground truth, with the "
+            f"torso in some camera's field of view, hidden or not): a frame where nobody is "
             f"tracked counts as over {b20} cm (and is also given under *untracked*). Each cell is the mean over runs, "
             f"(min-max) over runs; best of each sequence in bold. STATUS: FAIL when D stays over "
             f"{100 * params.fail_error_m:g} cm (or the person is untracked) for more than {params.fail_duration_s:g} s "

@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import tempfile
 import time
+import warnings
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -35,11 +36,11 @@ from ..errors import OcclusionPoseError
 from ..joints import JOINT_INDEX, N_JOINTS
 from ..tracker import TrackerConfig
 
-__all__ = ["EvaluationError", "EvalJob", "RunResult", "find_sequences", "build_jobs", "track_job", "run_jobs",
+__all__ = ["EvaluationError", "EvalJob", "RunResult", "find_sequences", "build_jobs", "track_job", "run_jobs", "in_view",
            "result_path", "read_result", "write_result", "RESULT_FORMAT", "METHODS"]
 
 log = logging.getLogger(__name__)
-RESULT_FORMAT = 1
+RESULT_FORMAT = 2
 METHODS = ("ours", "apf", "ps")
 _TORSO = JOINT_INDEX["torso"]
 _HASHED_LIMIT = 64 * 2**20  # files larger than this are fingerprinted by size only
@@ -84,6 +85,7 @@ class RunResult:
     errors_m : (F, P, 15) metres, NaN where untracked or the true joint is unknown
     estimated_m : (F, P, 15, 3) float32 world metres, the estimate matched to each true person (NaN: none)
     truth_m : (F, P, 15, 3) world metres, NaN where absent; visible : (F, P, 15) bool (seen by some camera)
+    in_view : (F, P) bool, the true torso inside some camera's image (occlusions aside)
     step_s : (F,) seconds per tracker step, NaN for skipped frames
     """
 
@@ -92,6 +94,7 @@ class RunResult:
     estimated_m: np.ndarray
     truth_m: np.ndarray
     visible: np.ndarray
+    in_view: np.ndarray
     step_s: np.ndarray
     fps: float
     person_ids: tuple[int, ...]
@@ -104,8 +107,10 @@ class RunResult:
 
     @property
     def present(self) -> np.ndarray:
-        """(F, P) bool: some true joint known."""
-        return self.known.any(axis=-1)
+        """(F, P) bool: the frames scored, where some true joint is known and the person is in view
+        (a person outside every camera's field of view cannot be tracked; one hidden behind
+        furniture inside it is scored)."""
+        return self.known.any(axis=-1) & self.in_view
 
 
 # ----------------------------------------------------------------------------------- jobs
@@ -132,15 +137,26 @@ def find_sequences(paths: Iterable) -> list[Path]:
 
 def build_jobs(sequences, methods, runs: int, config: TrackerConfig = TrackerConfig(), seed_base: int = 0) -> list[EvalJob]:
     """Every (sequence, method, run); run ``r`` uses seed ``seed_base + r``. ``config``'s method is
-    replaced by each of ``methods``; its particles and layers are kept (None: the method's paper setting)."""
+    replaced by each of ``methods``; its particles and layers are kept (None: the method's paper
+    setting), but PS has no layers."""
     methods = list(methods)
     unknown = [m for m in methods if m not in METHODS]
     if not methods or unknown:
         raise EvaluationError(f"Expected methods among {', '.join(METHODS)}, got {methods}")
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise EvaluationError(f"Expected runs an integer >= 1, got {runs!r}")
-    configs = [dataclasses.replace(config, method=m) for m in dict.fromkeys(methods)]
+    configs = [_method_config(config, m) for m in dict.fromkeys(methods)]
     return [EvalJob(str(Path(s)), r, seed_base + r, c) for s in sequences for c in configs for r in range(runs)]
+
+
+def _method_config(config: TrackerConfig, method: str) -> TrackerConfig:
+    """``config`` for ``method``; PS has no annealing layers, so ``n_layers`` is dropped for it."""
+    config = dataclasses.replace(config, method=method, n_layers=None if method == "ps" else config.n_layers)
+    try:
+        config.filter_settings()
+    except ValueError as exc:
+        raise EvaluationError(f"{method}: {exc}") from None
+    return config
 
 
 @lru_cache(maxsize=256)
@@ -173,6 +189,22 @@ def _match(live: np.ndarray, true_m: np.ndarray) -> np.ndarray:
     return live[int(np.argmin(distance))]
 
 
+def in_view(cameras, truth_m) -> np.ndarray:
+    """(F, P) bool: the true torso (the mean of the known joints where the torso is unknown) projects
+    inside the image of some camera, in front of it. truth_m : (F, P, 15, 3) world metres."""
+    truth_m = np.asarray(truth_m, dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # nobody there: all NaN
+        centre = np.where(np.isfinite(truth_m[..., _TORSO, :]), truth_m[..., _TORSO, :], np.nanmean(truth_m, axis=-2))
+    seen = np.zeros(truth_m.shape[:2], bool)
+    for camera in cameras:
+        uv, z = camera.project(centre)
+        height, width = camera.shape
+        with np.errstate(invalid="ignore"):
+            seen |= (z > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] < width - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < height - 0.5)
+    return seen
+
+
 def _track(job: EvalJob) -> dict:
     from ..io import open_sequence
     from ..pipeline import grid_box_from_depth
@@ -202,6 +234,7 @@ def _track(job: EvalJob) -> dict:
             estimated[frame.index, p] = best
             errors[frame.index, p] = np.linalg.norm(best - true_m, axis=1)
     return {"errors_m": errors, "estimated_m": estimated, "truth_m": truth.positions_m, "visible": truth.visible,
+            "in_view": in_view(reader.cameras, truth.positions_m),
             "step_s": step_s, "fps": np.float64(reader.info.fps), "person_ids": np.array(truth.person_ids, np.int64),
             "skipped_frames": np.int64(len(reader.skipped))}
 
@@ -226,7 +259,7 @@ def result_path(runs_dir, job: EvalJob) -> Path:
 def write_result(path, params: dict, arrays: dict) -> Path:
     """Write a result atomically: a temporary file in the same folder, then :func:`os.replace`."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".part")
     try:
         with os.fdopen(fd, "wb") as handle:
             np.savez(handle, params=np.array(json.dumps(params, sort_keys=True)), **arrays)
@@ -247,7 +280,8 @@ def read_result(path) -> RunResult:
             arrays = {k: data[k] for k in data.files}
         params = json.loads(str(arrays.pop("params")))
         return RunResult(params=params, errors_m=arrays["errors_m"], estimated_m=arrays["estimated_m"],
-                         truth_m=arrays["truth_m"], visible=arrays["visible"].astype(bool), step_s=arrays["step_s"],
+                         truth_m=arrays["truth_m"], visible=arrays["visible"].astype(bool),
+                         in_view=arrays["in_view"].astype(bool), step_s=arrays["step_s"],
                          fps=float(arrays["fps"]), person_ids=tuple(int(i) for i in arrays["person_ids"]),
                          skipped_frames=int(arrays["skipped_frames"]))
     except (OSError, ValueError, KeyError) as exc:
@@ -281,6 +315,17 @@ def _dask_client(address: str):
         raise EvaluationError(f"Expected a Dask scheduler at {address!r}, could not connect ({exc})") from None
 
 
+def _outcome(job: EvalJob, result) -> tuple[EvalJob, dict]:
+    """``(job, result())``; a failed job raises :class:`EvaluationError` naming it."""
+    try:
+        return job, result()
+    except EvaluationError:
+        raise
+    except Exception as exc:
+        raise EvaluationError(f"job {job.key} failed: {type(exc).__name__}: {exc} "
+                              f"(the finished results are kept: run again to resume)") from exc
+
+
 def _execute(pending: list[EvalJob], n_jobs: int, scheduler: str | None) -> Iterator[tuple[EvalJob, dict]]:
     if not pending:
         return
@@ -290,18 +335,18 @@ def _execute(pending: list[EvalJob], n_jobs: int, scheduler: str | None) -> Iter
             futures = client.map(track_job, pending, pure=False)
             job_of = {f.key: job for f, job in zip(futures, pending)}
             for future in dask_completed(futures):
-                yield job_of[future.key], future.result()
+                yield _outcome(job_of[future.key], future.result)
         finally:
             client.close()
     elif n_jobs == 1:
         for job in pending:
-            yield job, track_job(job)
+            yield _outcome(job, lambda: track_job(job))
     else:
         pool = ProcessPoolExecutor(min(n_jobs, len(pending)), mp_context=multiprocessing.get_context("spawn"))
         try:
             futures = {pool.submit(track_job, job): job for job in pending}
             for future in as_completed(futures):
-                yield futures[future], future.result()
+                yield _outcome(futures[future], future.result)
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
 
@@ -317,7 +362,7 @@ def run_jobs(jobs: list[EvalJob], runs_dir, n_jobs: int | None = None, scheduler
         raise EvaluationError(f"Expected jobs an integer >= 1, got {n_jobs!r}")
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
-    for stale in runs_dir.glob(".tmp-*.npz"):  # left by a killed evaluation
+    for stale in runs_dir.glob(".tmp-*.part"):  # left by a killed evaluation
         stale.unlink(missing_ok=True)
     params = {job.key: job.params() for job in jobs}
     pending = [job for job in jobs if not _up_to_date(result_path(runs_dir, job), params[job.key])]
