@@ -111,10 +111,12 @@ class HMMMaskParams:
             raise ValueError(f"Expected min_person_cells an integer >= 1, got {self.min_person_cells!r}")
 
 
-#: The best settings of the search below on the tuning sequences (benchmarks/bench_background.py).
+#: The best settings of the search below on the tuning sequences, as found by
+#: benchmarks/bench_background.py (MOG2 F1 0.710 against 0.531 with the defaults, KNN 0.602
+#: against 0.472). Both thresholds are the smallest searched: see docs/decisions.md.
 TUNED = {
-    "mog2": SubtractorParams("mog2", history=500, threshold=16.0, learning_rate=-1.0, opening_px=0),
-    "knn": SubtractorParams("knn", history=500, threshold=400.0, learning_rate=-1.0, opening_px=0),
+    "mog2": SubtractorParams("mog2", history=500, threshold=2.0, learning_rate=-1.0, opening_px=3),
+    "knn": SubtractorParams("knn", history=500, threshold=9.0, learning_rate=-1.0, opening_px=3),
 }
 #: The quick paper suite's sequences the search is run on; the others are held out.
 TUNING_SEQUENCES = ("seq03_enter_leave_occlusion", "seq06_walk_among_chairs", "seq11_walk_past_low_box")
