@@ -49,7 +49,9 @@ def naive_fk(p, shape):
     seg["torso"] = (pelvis, neck)
     r_head = r_torso @ rz(p[6]) @ ry(p[7]) @ rx(p[8])
     base = shape.neck_length_m
-    seg["head"] = (neck + r_head @ [0, 0, base], neck + r_head @ [0, 0, base + shape.head.length_m])
+    # the head's axis is inset by its radii so its caps span head.length_m, chin to crown
+    start, end = base + shape.head.proximal_radius_m, base + shape.head.length_m - shape.head.distal_radius_m
+    seg["head"] = (neck + r_head @ [0, 0, start], neck + r_head @ [0, 0, end])
     joints["head"] = neck + r_head @ [0, 0, base + shape.head.length_m / 2]
     for side, s in (("left", 1), ("right", -1)):
         d = 9 if side == "left" else 13
@@ -108,7 +110,8 @@ def test_width_scales_radii_and_spacing_but_not_lengths_and_is_clipped():
     assert ref == SHAPE
     wide = BodyShape.from_dimensions(1.75, width_m=0.259 * 1.75 * 1.2)
     np.testing.assert_allclose(wide.radii(), SHAPE.radii() * 1.2)
-    np.testing.assert_allclose(wide.lengths(), SHAPE.lengths())
+    cone_lengths = lambda shape: [c.length_m for c in shape.part_cones()]
+    np.testing.assert_allclose(cone_lengths(wide), cone_lengths(SHAPE))  # the head's axis alone is inset by its radii
     assert wide.shoulder_half_width_m == pytest.approx(1.2 * SHAPE.shoulder_half_width_m)
     assert wide.hip_half_width_m == pytest.approx(1.2 * SHAPE.hip_half_width_m)
     huge = BodyShape.from_dimensions(1.75, width_m=3.0)
@@ -169,7 +172,8 @@ def test_neutral_pose_is_upright_with_feet_near_the_floor():
     spine = joints[[J["torso"], J["neck"], J["head"]]]
     np.testing.assert_allclose(spine[:, :2], [[1.0, -0.5]] * 3, atol=1e-12)
     assert np.all(np.diff(spine[:, 2]) > 0) and spine[0, 2] > SHAPE.standing_pelvis_height_m
-    assert segments[PART_NAMES.index("head"), 1, 2] == pytest.approx(1.75, abs=0.03)  # top of the head
+    crown = segments[PART_NAMES.index("head"), 1, 2] + SHAPE.head.distal_radius_m  # the top of the distal cap
+    assert crown == pytest.approx(1.75, abs=0.03)
     left = joints[J["left_shoulder"]] - joints[J["right_shoulder"]]  # the person's left is +y turned by yaw
     np.testing.assert_allclose(left / np.linalg.norm(left), [-math.sin(0.3), math.cos(0.3), 0], atol=1e-12)
     with pytest.raises(ValueError, match="root_xyz as 3 finite metres"):
@@ -209,7 +213,10 @@ def test_fk_bone_lengths_equal_the_shape_for_random_poses():
     pelvis = (j[:, J["left_hip"]] + j[:, J["right_hip"]]) / 2
     np.testing.assert_allclose(pelvis, seg[:, 0, 0], atol=1e-12)
     np.testing.assert_allclose(j[:, J["torso"]], (pelvis + j[:, J["neck"]]) / 2, atol=1e-12)
-    np.testing.assert_allclose(j[:, J["head"]], seg[:, 1].mean(axis=1), atol=1e-12)  # head centre = cone middle
+    axis = seg[:, 1, 1] - seg[:, 1, 0]
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    head_from_start = SHAPE.head.length_m / 2 - SHAPE.head.proximal_radius_m  # the head centre: the middle from chin to crown
+    np.testing.assert_allclose(j[:, J["head"]], seg[:, 1, 0] + head_from_start * axis, atol=1e-12)
     np.testing.assert_allclose(length("head", "neck"), SHAPE.neck_length_m + SHAPE.head.length_m / 2)
     np.testing.assert_allclose(length("left_shoulder", "right_shoulder"), 2 * SHAPE.shoulder_half_width_m)
     np.testing.assert_allclose(length("left_hip", "right_hip"), 2 * SHAPE.hip_half_width_m)

@@ -11,6 +11,9 @@ centres); ``neck = pelvis + torso_length * z_torso`` (base of the neck); ``torso
 neck and pelvis; shoulders ``neck +- shoulder_half_width * y_torso``; hips ``pelvis +-
 hip_half_width * y_torso``; ``hand`` = wrist, ``foot`` = ankle; ``head`` is the head centre, the
 middle of the head cone, which starts ``neck_length_m`` above the neck along the head axis.
+The head is the one part with two free ends: its axis is inset by its radii at both ends, so
+the rendered head (axis plus spherical caps, see :mod:`occlupose.hypotheses`) spans
+``head.length_m`` from chin to crown, as a real head does; every other part's caps round its joints.
 
 **Limb angles** (side ``s = +1`` left, ``-1`` right, so both sides share limits):
 ``R_upper = R_torso @ Ry(-flexion) @ Rx(s * abduction) @ Rz(-s * rotation)`` for shoulders and
@@ -170,8 +173,16 @@ class BodyShape:
         return np.array([(c.proximal_radius_m, c.distal_radius_m) for c in self.part_cones()])
 
     def lengths(self) -> np.ndarray:
-        """``(10,)`` axis length of each part, metres."""
-        return np.array([c.length_m for c in self.part_cones()])
+        """``(10,)`` axis length of each part, metres (the head's inset by its radii, see the module docstring)."""
+        lengths = np.array([c.length_m for c in self.part_cones()])
+        lengths[1] = self._head_axis()[1] - self._head_axis()[0]
+        return lengths
+
+    def _head_axis(self) -> tuple[float, float]:
+        """(start, end) of the head's axis, metres from the neck along the head direction."""
+        base, h = self.neck_length_m, self.head.length_m
+        start, end = base + self.head.proximal_radius_m, base + h - self.head.distal_radius_m
+        return (start, end) if end >= start else (base + h / 2, base + h / 2)
 
     @property
     def standing_pelvis_height_m(self) -> float:
@@ -182,7 +193,7 @@ class BodyShape:
         """The kernel's geometry vector (see :func:`_fk_kernel`)."""
         return np.array([self.torso.length_m, self.neck_length_m, self.head.length_m, self.upper_arm.length_m,
                          self.forearm.length_m, self.thigh.length_m, self.shin.length_m, self.shoulder_half_width_m,
-                         self.hip_half_width_m])
+                         self.hip_half_width_m, *self._head_axis()])
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,7 +266,8 @@ def _eye(r):
 @njit_serial
 def _fk_one(p, geom, rt, r, seg, jo):
     """One pose ``p (25,)`` into ``seg (10, 2, 3)`` and ``jo (15, 3)``; ``rt``, ``r`` are 3x3 scratch.
-    geom: torso, neck, head, upper arm, forearm, thigh, shin lengths, shoulder and hip half widths."""
+    geom: torso, neck, head, upper arm, forearm, thigh, shin lengths, shoulder and hip half widths,
+    the head axis' start and end from the neck."""
     _eye(rt)
     _turn(rt, 2, p[3])
     _turn(rt, 1, p[4])
@@ -272,8 +284,8 @@ def _fk_one(p, geom, rt, r, seg, jo):
     _turn(r, 2, p[6])
     _turn(r, 1, p[7])
     _turn(r, 0, p[8])
-    _put(seg[1, 0], neck, r, 2, geom[1])
-    _put(seg[1, 1], neck, r, 2, geom[1] + geom[2])
+    _put(seg[1, 0], neck, r, 2, geom[9])
+    _put(seg[1, 1], neck, r, 2, geom[10])
     _put(jo[0], neck, r, 2, geom[1] + 0.5 * geom[2])
     for limb in range(4):  # left arm, right arm, left leg, right leg
         s = 1.0 if limb % 2 == 0 else -1.0
