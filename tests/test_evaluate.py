@@ -222,6 +222,22 @@ def test_a_person_is_in_view_when_the_torso_projects_inside_some_image():
     assert in_view([camera, side], truth)[:, 0].tolist() == [True, False, True, True, False]
 
 
+def test_frames_out_of_view_are_not_scored():
+    from occlupose.evaluation.report import score_rows
+    from occlupose.evaluation.runner import RunResult
+
+    errors = np.full((4, 1, 15), np.nan)
+    errors[2:] = 0.12  # tracked once in view
+    visible = np.ones((4, 1, 15), bool)
+    visible[3, 0, :5] = False
+    result = RunResult({"run": 0, "seed": 0}, errors, np.zeros((4, 1, 15, 3), np.float32), np.zeros((4, 1, 15, 3)),
+                       visible, np.array([[False], [False], [True], [True]]), np.full(4, 0.01), FPS, (1,), 0)
+    every, seen = score_rows({("s", "ours"): [result]})
+    assert (every.subset, every.summary.frames, every.summary.mean["untracked_pct"], every.summary.mean["under15_pct"]) == \
+        ("all", 2, 0.0, 100.0)
+    assert seen.subset == "visible" and seen.summary.frames == 2 and seen.summary.mean["mean_cm"] == pytest.approx(12.0)
+
+
 # ----------------------------------------------------------------------------------- end to end
 @pytest.fixture(scope="module")
 def suite(tmp_path_factory):

@@ -46,8 +46,11 @@ class Row:
 
 
 def _masks(result: RunResult, subset: str) -> tuple[np.ndarray, np.ndarray]:
-    """(joints mask (F, P, 15), present (F, P)) of a joint subset."""
-    mask = result.known if subset == "all" else result.known & result.visible
+    """(joints mask (F, P, 15), present (F, P)) of a joint subset: the known joints of a person in
+    view (:attr:`RunResult.present`), all of them or the visible ones."""
+    mask = result.known & result.present[..., None]
+    if subset == "visible":
+        mask &= result.visible
     return mask, mask.any(axis=-1)
 
 
