@@ -46,7 +46,7 @@ def naive_fk(p, shape):
     pelvis = p[:3]
     neck = pelvis + r_torso @ [0, 0, shape.torso.length_m]
     joints["neck"], joints["torso"] = neck, (neck + pelvis) / 2
-    seg["torso"] = (pelvis, neck)
+    seg["torso"] = (pelvis, neck - shape.torso.distal_radius_m * r_torso[:, 2])  # its cap tops out at the neck
     r_head = r_torso @ rz(p[6]) @ ry(p[7]) @ rx(p[8])
     base = shape.neck_length_m
     # the head's axis is inset by its radii so its caps span head.length_m, chin to crown

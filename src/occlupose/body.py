@@ -11,9 +11,12 @@ centres); ``neck = pelvis + torso_length * z_torso`` (base of the neck); ``torso
 neck and pelvis; shoulders ``neck +- shoulder_half_width * y_torso``; hips ``pelvis +-
 hip_half_width * y_torso``; ``hand`` = wrist, ``foot`` = ankle; ``head`` is the head centre, the
 middle of the head cone, which starts ``neck_length_m`` above the neck along the head axis.
-The head is the one part with two free ends: its axis is inset by its radii at both ends, so
-the rendered head (axis plus spherical caps, see :mod:`occlupose.hypotheses`) spans
-``head.length_m`` from chin to crown, as a real head does; every other part's caps round its joints.
+**Part axes** (what the renderer draws, with a spherical cap at each end, see
+:mod:`occlupose.hypotheses`): the caps round the joints, but a cap at a free end would make the part
+longer than the body. So the head's axis is inset by its radii at both ends (the rendered head
+spans ``head.length_m`` from chin to crown), and the torso's axis ends its top radius below the
+neck (its top cap reaches the neck, the top of the shoulders, not 16 cm above it into the neck and
+chin). Joints are unchanged by the insets.
 
 **Limb angles** (side ``s = +1`` left, ``-1`` right, so both sides share limits):
 ``R_upper = R_torso @ Ry(-flexion) @ Rx(s * abduction) @ Rz(-s * rotation)`` for shoulders and
@@ -176,6 +179,7 @@ class BodyShape:
         """``(10,)`` axis length of each part, metres (the head's inset by its radii, see the module docstring)."""
         lengths = np.array([c.length_m for c in self.part_cones()])
         lengths[1] = self._head_axis()[1] - self._head_axis()[0]
+        lengths[0] -= self.torso.distal_radius_m
         return lengths
 
     def _head_axis(self) -> tuple[float, float]:
@@ -193,7 +197,7 @@ class BodyShape:
         """The kernel's geometry vector (see :func:`_fk_kernel`)."""
         return np.array([self.torso.length_m, self.neck_length_m, self.head.length_m, self.upper_arm.length_m,
                          self.forearm.length_m, self.thigh.length_m, self.shin.length_m, self.shoulder_half_width_m,
-                         self.hip_half_width_m, *self._head_axis()])
+                         self.hip_half_width_m, *self._head_axis(), self.torso.distal_radius_m])
 
 
 @dataclass(frozen=True, eq=False)
@@ -307,6 +311,8 @@ def _fk_one(p, geom, rt, r, seg, jo):
             seg[part, 1, k] = jo[j + 1, k]
             seg[part + 1, 0, k] = jo[j + 1, k]
             seg[part + 1, 1, k] = jo[j + 2, k]
+    for k in range(3):  # the torso's axis ends its top radius below the neck: its cap tops out at the neck
+        seg[0, 1, k] = jo[1, k] - geom[11] * rt[k, 2]
 
 
 @njit_parallel
