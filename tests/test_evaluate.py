@@ -4,6 +4,7 @@ run killed with SIGKILL and restarted, the process pool and the Dask paths."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 import os
@@ -385,3 +386,17 @@ def test_a_failing_job_is_named_and_the_finished_ones_are_kept(suite, tmp_path, 
     with pytest.raises(EvaluationError, match=rf"job {name}__ours__run1 failed: RuntimeError: boom \(the finished results are kept"):
         evaluate([suite / name], tmp_path, ("ours",), 2, config_with(TrackerConfig(), 30, 2), n_jobs=1, progress=False)
     assert [p.name for p in (tmp_path / "runs").iterdir()] == [f"{name}__ours__run0.npz"]
+
+
+def test_background_sections_score_the_masked_sequences_and_the_chair(suite, tmp_path):
+    from occlupose.evaluation import background_sections
+    from occlupose.evaluation.background import chair_scenario
+
+    sections = background_sections([suite], tmp_path / "report", progress=False, chair=chair_scenario(duration_s=3.0, move_at_s=1.2))
+    [(title, text)] = sections
+    assert "MOG2" in title and "mog2_tuned" in text and "chair" in text
+    assert (tmp_path / "report" / "background.md").read_text().strip() == text.strip()
+    with open(tmp_path / "report" / "background.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["sequence"] for r in rows} == set(SEQUENCES) and {r["method"] for r in rows} >= {"hmm", "mog2", "knn"}
+    assert all(0.0 <= float(r["f1"]) <= 1.0 for r in rows)

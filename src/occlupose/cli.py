@@ -129,7 +129,7 @@ def _cmd_evaluate(args) -> int:
     import time
 
     from .config import load_config
-    from .evaluation import EvaluationError, MetricParams, config_with, evaluate
+    from .evaluation import EvaluationError, MetricParams, background_sections, config_with, evaluate
     from .evaluation.report import summary_text
     from .tracker import TrackerConfig
 
@@ -145,11 +145,13 @@ def _cmd_evaluate(args) -> int:
                ("--layers", args.layers), ("--config", args.config), ("--seed-base", args.seed_base)]
     command = shlex.join(["occlupose", "evaluate", *args.dirs] + [str(v) for o in options if o[1] is not None for v in o])
     started = time.perf_counter()
+    extra = background_sections(args.dirs, args.out, not args.quiet) if args.background else ()
     done = evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, args.jobs or os.cpu_count() or 1,
-                    args.scheduler, not args.quiet, params, command=command)
+                    args.scheduler, not args.quiet, params, extra_sections=extra, command=command)
     print(summary_text(done.rows))
     print(f"{done.computed} jobs run, {done.reused} reused, in {time.perf_counter() - started:.1f} s; "
-          f"report: {done.out_dir}/table1.md, table1.csv, per_joint.csv, timing.csv, report.html")
+          f"report: {done.out_dir}/table1.md, table1.csv, per_joint.csv, timing.csv, report.html"
+          + (", background.md, background.csv" if args.background else ""))
     return 0
 
 
@@ -225,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed-base", type=int, default=0, help="seed of run 0 (default: 0)")
     evaluate.add_argument("--fail-cm", type=float, default=30.0, help="STATUS is FAIL when D stays above this (cm) ... (default: 30)")
     evaluate.add_argument("--fail-s", type=float, default=2.0, help="... for more than this many seconds in a row (default: 2)")
+    evaluate.add_argument("--background", action="store_true",
+                          help="also compare stage 1's person masks with OpenCV's MOG2 and KNN on the sequences with the "
+                               "simulator's masks, and measure the moved-chair and empty-room behaviours (a few minutes more)")
     evaluate.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluate.set_defaults(func=_cmd_evaluate)
     return parser

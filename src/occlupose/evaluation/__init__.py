@@ -16,7 +16,7 @@ from ..tracker import TrackerConfig
 from .metrics import MetricParams
 from .runner import EvaluationError, build_jobs, find_sequences, read_result, result_path, run_jobs
 
-__all__ = ["evaluate", "Evaluation", "MetricParams", "EvaluationError"]
+__all__ = ["evaluate", "Evaluation", "MetricParams", "EvaluationError", "background_sections"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,3 +55,37 @@ def config_with(config: TrackerConfig, particles: int | None, layers: int | None
     """``config`` with the particle and layer counts replaced where given."""
     overrides = {k: v for k, v in (("n_particles", particles), ("n_layers", layers)) if v is not None}
     return dataclasses.replace(config, **overrides)
+
+
+def background_sections(paths, out_dir, progress: bool = True, chair=None) -> list[tuple[str, str]]:
+    """Stage 1 against OpenCV's MOG2 and KNN (:mod:`.background`) on the sequences of ``paths`` that
+    have the simulator's person masks, plus the two behaviours on :func:`.background.chair_scenario`
+    (rendered once into ``out_dir/background/``; ``chair``: another such scenario). Writes ``background.md`` and ``background.csv`` in
+    ``out_dir``; returns the report section ``[(title, markdown)]``."""
+    import csv
+
+    from ..sim.simulate import simulate
+    from .background import (background_behaviours, background_table_markdown, behaviour_table_markdown, chair_scenario,
+                             compare_background, moved_region)
+
+    out = Path(out_dir)
+    with_masks = [s for s in find_sequences(paths) if (s / "masks").is_dir()]
+    if not with_masks:
+        raise EvaluationError(f"Expected sequences with person masks (masks/<camera>/, as the simulator writes) for --background, "
+                              f"got none among {[str(p) for p in paths]}")
+    rows = compare_background(with_masks)
+    scenario = chair_scenario() if chair is None else chair
+    room = out / "background" / scenario.name
+    if not (room / "sequence.toml").exists():
+        simulate(scenario, room, progress=progress)
+    behaviours = background_behaviours(room, scenario)
+    move_s = moved_region(scenario, "chair")[1] / scenario.fps
+    text = (background_table_markdown(rows) + f"\n\nThe moved chair and the empty room ({scenario.name}: nobody in the room, "
+            f"its chair moved at {move_s:g} s of {scenario.duration_s:g} s):\n\n" + behaviour_table_markdown(behaviours, scenario.fps))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "background.md").write_text(text + "\n", encoding="utf-8")
+    with open(out / "background.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(dataclasses.asdict(rows[0])))
+        writer.writeheader()
+        writer.writerows(dataclasses.asdict(r) for r in rows)
+    return [("Stage 1 against MOG2 and KNN (person masks against the simulator's)", text)]
