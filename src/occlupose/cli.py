@@ -124,6 +124,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
+    import dataclasses
     import os
     import shlex
     import time
@@ -143,11 +144,15 @@ def _cmd_evaluate(args) -> int:
         raise EvaluationError(str(exc)) from None
     options = [("--methods", ",".join(methods)), ("--runs", args.runs), ("--out", args.out), ("--particles", args.particles),
                ("--layers", args.layers), ("--config", args.config), ("--seed-base", args.seed_base)]
-    command = shlex.join(["occlupose", "evaluate", *args.dirs] + [str(v) for o in options if o[1] is not None for v in o])
+    command = shlex.join(["occlupose", "evaluate", *args.dirs] + [str(v) for o in options if o[1] is not None for v in o]
+                         + (["--background"] if args.background else []))
     started = time.perf_counter()
-    extra = background_sections(args.dirs, args.out, not args.quiet) if args.background else ()
     done = evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, args.jobs or os.cpu_count() or 1,
-                    args.scheduler, not args.quiet, params, extra_sections=extra, command=command)
+                    args.scheduler, not args.quiet, params, command=command)
+    if args.background:  # after the tracking, whose results are kept if this is interrupted; then the report again
+        extra = background_sections(args.dirs, args.out, not args.quiet)
+        done = dataclasses.replace(evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, 1, None, False, params,
+                                            extra_sections=extra, command=command), computed=done.computed, reused=done.reused)
     print(summary_text(done.rows))
     print(f"{done.computed} jobs run, {done.reused} reused, in {time.perf_counter() - started:.1f} s; "
           f"report: {done.out_dir}/table1.md, table1.csv, per_joint.csv, timing.csv, report.html"
