@@ -400,3 +400,24 @@ def test_background_sections_score_the_masked_sequences_and_the_chair(suite, tmp
         rows = list(csv.DictReader(fh))
     assert {r["sequence"] for r in rows} == set(SEQUENCES) and {r["method"] for r in rows} >= {"hmm", "mog2", "knn"}
     assert all(0.0 <= float(r["f1"]) <= 1.0 for r in rows)
+
+
+def test_people_are_matched_one_to_one_within_the_gate():
+    from occlupose.evaluation.runner import match_people
+
+    def person(x):
+        joints = np.zeros((15, 3))
+        joints[:, 0] = x
+        return joints
+
+    truth = np.stack([person(0.0), person(2.0)])
+    assert match_people(np.stack([person(0.1)]), truth) == {0: 0}  # the second true person is not matched to the first's estimate
+    assert match_people(np.stack([person(2.2), person(-0.1)]), truth) == {0: 1, 1: 0}
+    assert match_people(np.stack([person(1.0), person(1.1)]), truth) == {0: 0, 1: 1}  # 1.0 and 0.9 m: both within the gate
+    assert match_people(np.stack([person(1.05)]), truth) == {1: 0}  # the nearer true person takes it
+    assert match_people(np.stack([person(0.5), person(0.3)]), truth) == {0: 1}  # 1.5 m from the second: left out
+    assert match_people(np.stack([person(5.0)]), truth) == {}  # too far from everyone: untracked
+    assert match_people(np.empty((0, 15, 3)), truth) == {}
+    hidden_torso = person(2.0)
+    hidden_torso[2] = np.nan  # the torso unknown: the mean of the known joints places the person
+    assert match_people(np.stack([person(2.1)]), np.stack([person(0.0), hidden_torso])) == {1: 0}

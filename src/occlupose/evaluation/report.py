@@ -188,7 +188,8 @@ def _timing_rows(results: dict) -> list[dict]:
 def _definitions(params: MetricParams) -> str:
     b10, b15, b20 = (round(100 * b) for b in params.bins_m)
     return (f"Per frame, D is the mean over the 15 joints of the Euclidean distance between the true joint and the "
-            f"estimated person nearest the true one (paper IV); mean and std are over the frames where the person is "
+            f"estimated person matched to the true one (paper IV; people matched one to one by torso distance, none farther "
+            f"than 1 m); mean and std are over the frames where the person is "
             f"tracked. The percentages are over every frame where the person is present (in the ground truth, with the "
             f"torso in some camera's field of view, hidden or not): a frame where nobody is "
             f"tracked counts as over {b20} cm (and is also given under *untracked*). Each cell is the mean over runs, "

@@ -37,10 +37,10 @@ from ..joints import JOINT_INDEX, N_JOINTS
 from ..tracker import TrackerConfig
 
 __all__ = ["EvaluationError", "EvalJob", "RunResult", "find_sequences", "build_jobs", "track_job", "run_jobs", "in_view",
-           "result_path", "read_result", "write_result", "RESULT_FORMAT", "METHODS"]
+           "result_path", "read_result", "write_result", "RESULT_FORMAT", "METHODS", "match_people", "MATCH_GATE_M"]
 
 log = logging.getLogger(__name__)
-RESULT_FORMAT = 2
+RESULT_FORMAT = 3  # 3: people matched one to one within MATCH_GATE_M
 METHODS = ("ours", "apf", "ps")
 _TORSO = JOINT_INDEX["torso"]
 _HASHED_LIMIT = 64 * 2**20  # files larger than this are fingerprinted by size only
@@ -178,24 +178,36 @@ def sequence_fingerprint(folder) -> str:
 
 
 # ----------------------------------------------------------------------------------- tracking
-def _match(live: np.ndarray, true_m: np.ndarray) -> np.ndarray:
-    """The estimate (of ``live : (K, 15, 3)``) nearest the true person by the torso joint (by the
-    mean of the known joints when the torso is unknown)."""
-    if np.isfinite(true_m[_TORSO]).all():
-        distance = np.linalg.norm(live[:, _TORSO] - true_m[_TORSO], axis=1)
-    else:
-        known = np.isfinite(true_m).all(axis=1)
-        distance = np.linalg.norm(live[:, known].mean(axis=1) - true_m[known].mean(axis=0), axis=1)
-    return live[int(np.argmin(distance))]
+#: A true person is matched to no estimate whose torso is farther than this (m): that frame is untracked.
+MATCH_GATE_M = 1.0
+
+
+def _centre(joints_m: np.ndarray) -> np.ndarray:
+    """The torso joint of ``(..., 15, 3)``, or the mean of the known joints where the torso is unknown."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # nobody there: all NaN
+        return np.where(np.isfinite(joints_m[..., _TORSO, :]), joints_m[..., _TORSO, :], np.nanmean(joints_m, axis=-2))
+
+
+def match_people(live: np.ndarray, truth_m: np.ndarray, gate_m: float = MATCH_GATE_M) -> dict[int, int]:
+    """One-to-one matching of true people to estimates by torso distance (the assignment of least
+    total distance, :func:`scipy.optimize.linear_sum_assignment`), pairs farther than ``gate_m``
+    dropped. live : (K, 15, 3) estimates; truth_m : (P, 15, 3) true joints of the people present.
+    Returns {true person index: estimate index}."""
+    from scipy.optimize import linear_sum_assignment
+
+    if len(live) == 0 or len(truth_m) == 0:
+        return {}
+    distance = np.linalg.norm(_centre(truth_m)[:, None] - _centre(live)[None], axis=-1)
+    rows, cols = linear_sum_assignment(np.where(np.isfinite(distance), distance, 1e9))
+    return {int(p): int(k) for p, k in zip(rows, cols) if distance[p, k] <= gate_m}
 
 
 def in_view(cameras, truth_m) -> np.ndarray:
     """(F, P) bool: the true torso (the mean of the known joints where the torso is unknown) projects
     inside the image of some camera, in front of it. truth_m : (F, P, 15, 3) world metres."""
     truth_m = np.asarray(truth_m, dtype=float)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # nobody there: all NaN
-        centre = np.where(np.isfinite(truth_m[..., _TORSO, :]), truth_m[..., _TORSO, :], np.nanmean(truth_m, axis=-2))
+    centre = _centre(truth_m)
     seen = np.zeros(truth_m.shape[:2], bool)
     for camera in cameras:
         uv, z = camera.project(centre)
@@ -225,14 +237,11 @@ def _track(job: EvalJob) -> dict:
         t0 = time.perf_counter()
         estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
         step_s[frame.index] = time.perf_counter() - t0
-        live = [p.joints_m for p in estimate.people if not p.paused]
-        if not live:
-            continue  # untracked: the errors stay NaN
-        for p in np.flatnonzero(present[frame.index]):
-            true_m = truth.positions_m[frame.index, p]
-            best = _match(np.stack(live), true_m)
-            estimated[frame.index, p] = best
-            errors[frame.index, p] = np.linalg.norm(best - true_m, axis=1)
+        live = np.array([p.joints_m for p in estimate.people if not p.paused]).reshape(-1, N_JOINTS, 3)
+        here = np.flatnonzero(present[frame.index])
+        for p, k in match_people(live, truth.positions_m[frame.index, here]).items():  # unmatched: untracked, NaN
+            estimated[frame.index, here[p]] = live[k]
+            errors[frame.index, here[p]] = np.linalg.norm(live[k] - truth.positions_m[frame.index, here[p]], axis=1)
     return {"errors_m": errors, "estimated_m": estimated, "truth_m": truth.positions_m, "visible": truth.visible,
             "in_view": in_view(reader.cameras, truth.positions_m),
             "step_s": step_s, "fps": np.float64(reader.info.fps), "person_ids": np.array(truth.person_ids, np.int64),
