@@ -178,7 +178,8 @@ class BodyShape:
     def lengths(self) -> np.ndarray:
         """``(10,)`` axis length of each part, metres (the head's inset by its radii, see the module docstring)."""
         lengths = np.array([c.length_m for c in self.part_cones()])
-        lengths[1] = self._head_axis()[1] - self._head_axis()[0]
+        start, end = self._head_axis()
+        lengths[1] = end - start
         lengths[0] -= self.torso.distal_radius_m
         return lengths
 

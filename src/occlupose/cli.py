@@ -124,13 +124,12 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    import dataclasses
     import os
     import shlex
     import time
 
     from .config import load_config
-    from .evaluation import EvaluationError, MetricParams, background_sections, config_with, evaluate
+    from .evaluation import EvaluationError, MetricParams, config_with, evaluate
     from .evaluation.report import summary_text
     from .tracker import TrackerConfig
 
@@ -148,11 +147,7 @@ def _cmd_evaluate(args) -> int:
                          + (["--background"] if args.background else []))
     started = time.perf_counter()
     done = evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, args.jobs or os.cpu_count() or 1,
-                    args.scheduler, not args.quiet, params, command=command)
-    if args.background:  # after the tracking, whose results are kept if this is interrupted; then the report again
-        extra = background_sections(args.dirs, args.out, not args.quiet)
-        done = dataclasses.replace(evaluate(args.dirs, args.out, methods, args.runs, config, args.seed_base, 1, None, False, params,
-                                            extra_sections=extra, command=command), computed=done.computed, reused=done.reused)
+                    args.scheduler, not args.quiet, params, command=command, background=args.background)
     print(summary_text(done.rows))
     print(f"{done.computed} jobs run, {done.reused} reused, in {time.perf_counter() - started:.1f} s; "
           f"report: {done.out_dir}/table1.md, table1.csv, per_joint.csv, timing.csv, report.html"

@@ -31,12 +31,15 @@ class Evaluation:
 
 def evaluate(paths, out_dir, methods=("ours", "apf", "ps"), runs: int = 3, config: TrackerConfig = TrackerConfig(),
              seed_base: int = 0, n_jobs: int | None = None, scheduler: str | None = None, progress: bool = True,
-             params: MetricParams = MetricParams(), extra_sections=(), command: str | None = None) -> Evaluation:
+             params: MetricParams = MetricParams(), extra_sections=(), command: str | None = None,
+             background: bool = False) -> Evaluation:
     """Track every sequence of ``paths`` (sequence folders or folders of them) with every method
     ``runs`` times (seeds ``seed_base + r``), store the results in ``out_dir/runs`` and write the report.
 
     ``config`` is the tracker configuration (its method is replaced by each of ``methods``);
-    ``extra_sections`` are (title, Markdown or HTML) pairs appended to ``report.html``.
+    ``extra_sections`` are (title, Markdown or HTML) pairs appended to ``report.html``;
+    ``background``: after the tracking (whose results are kept if this is interrupted), add
+    :func:`background_sections` to them.
     """
     from .report import write_report
 
@@ -44,6 +47,8 @@ def evaluate(paths, out_dir, methods=("ours", "apf", "ps"), runs: int = 3, confi
     jobs = build_jobs(sequences, methods, runs, config, seed_base)
     out = Path(out_dir)
     computed, reused = run_jobs(jobs, out / "runs", n_jobs, scheduler, progress)
+    if background:
+        extra_sections = [*extra_sections, *background_sections(paths, out, progress)]
     results = {}
     for job in jobs:
         results.setdefault((job.sequence, job.method), []).append(read_result(result_path(out / "runs", job)))
