@@ -62,6 +62,10 @@ def test_the_demo_writes_poses_and_scores_them_against_the_ground_truth(demo):
         for person in line["people"]:
             joints = np.array(person["joints"])
             assert joints.shape == (15, 3) and np.isfinite(joints).all() and len(person["pose"]) == 25
+            segments, radii = np.array(person["segments"]), np.array(person["radii"])
+            assert segments.shape == (10, 2, 3) and radii.shape == (10, 2) and (radii > 0).all()
+            # the parts join at the joints: the left upper arm runs shoulder -> elbow, the right shin knee -> ankle
+            assert np.allclose(segments[2], joints[[3, 4]], atol=2e-4) and np.allclose(segments[9], joints[[13, 14]], atol=2e-4)
     truth = open_sequence(out / "scene").groundtruth().positions_m[:, 0]
     errors = _naive_errors(lines, truth)
     assert len(errors) == summary["frames_scored"] == summary["frames_tracked"]

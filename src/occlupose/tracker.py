@@ -91,7 +91,9 @@ class TrackerConfig:
 
 @dataclass(frozen=True, eq=False)
 class PersonEstimate:
-    """One person in one frame: joints (15, 3) world metres, visibility flags, pose (25,), confidence."""
+    """One person in one frame: joints (15, 3) world metres, visibility flags, pose (25,), confidence,
+    and the fitted body's parts: ``segments_m (10, 2, 3)`` axis end points (world metres, proximal then
+    distal, :data:`~occlupose.body.PART_NAMES` order) and ``radii_m (10, 2)`` (what the renderer draws)."""
 
     id: int
     joints_m: np.ndarray
@@ -100,11 +102,17 @@ class PersonEstimate:
     pose: np.ndarray
     confidence: float
     paused: bool
+    segments_m: np.ndarray | None = None
+    radii_m: np.ndarray | None = None
 
     def as_dict(self) -> dict:
-        return {"id": self.id, "joints": np.round(self.joints_m, 4).tolist(), "joints_visible": self.joints_visible.astype(int).tolist(),
-                "parts_visible": self.parts_visible.astype(int).tolist(), "pose": np.round(self.pose, 5).tolist(),
-                "confidence": round(float(self.confidence), 4), "paused": self.paused}
+        out = {"id": self.id, "joints": np.round(self.joints_m, 4).tolist(), "joints_visible": self.joints_visible.astype(int).tolist(),
+               "parts_visible": self.parts_visible.astype(int).tolist(), "pose": np.round(self.pose, 5).tolist(),
+               "confidence": round(float(self.confidence), 4), "paused": self.paused}
+        if self.segments_m is not None and self.radii_m is not None:
+            out["segments"] = np.round(self.segments_m, 4).tolist()
+            out["radii"] = np.round(self.radii_m, 4).tolist()
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -286,9 +294,9 @@ class PersonTracker:
             self.turned_frames = self.turned_frames + 1 if turned else 0
             if self.turned_frames >= TURNED_FRAMES:
                 self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
-        joints = forward_kinematics(self.pose[None], self.shape).joints[0]
-        return PersonEstimate(self.id, joints, joint_visibility(state.visible), state.visible, self.pose.copy(),
-                              self.confidence, state.paused)
+        body = forward_kinematics(self.pose[None], self.shape)
+        return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
+                              self.confidence, state.paused, body.segments[0], self.shape.radii())
 
     def _rest_hidden_legs(self, visible) -> None:
         """Our addition: a hidden leg is not estimated (III-D), and its last visible configuration
