@@ -45,7 +45,9 @@ COMMENTS = {
                 "body_height_m": "body height, m (0 = from the label's top in the first frames)",
                 "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
                 "floor_z_m": "height of the floor in the world frame, m",
-                "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis"},
+                "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis",
+                "reid_window_s": "a person whose label is lost keeps their ID and body this long (s; 0 = off)",
+                "reid_gate_m": "a new label this close to where a lost person was heading is taken for them, m"},
 }
 _SECTIONS = ("hmm", "observation", "labelling", "likelihood", "occlusion")
 

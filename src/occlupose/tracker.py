@@ -19,7 +19,7 @@ from .body import (SHOULDER_BREADTH_FRACTION, N_DOF, N_PARTS, PART_DOFS, PART_PA
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import STATIC, GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
-from .labelling import Label, LabellingParams, label_image
+from .labelling import Label, LabelFrame, LabellingParams, label_image
 from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
 from .pipeline import Segmenter
 
@@ -64,13 +64,15 @@ class TrackerConfig:
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
+    reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
+    reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
 
     def __post_init__(self):
         for name in ("min_person_cells", "reinit_after_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m", "reid_window_s", "reid_gate_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
@@ -222,14 +224,27 @@ def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndar
     return np.median(np.concatenate(points), axis=0) if points else None
 
 
+@dataclass(frozen=True, eq=False)
+class _Lost:
+    """A person whose label was lost: ID, last label centre (x, y) and velocity (m/s), when last seen (s), body."""
+
+    person_id: int
+    centre_xy: np.ndarray
+    velocity_xy: np.ndarray
+    seen_s: float
+    shape: BodyShape
+
+
 class PersonTracker:
-    """The body model and its particle filter for one label."""
+    """The body model and its particle filter for one label; ``id`` is the person's (the label's, or
+    a lost person's taken up again)."""
 
     def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None,
                  shape: BodyShape, surface: np.ndarray | None):
         """heading : walking direction (yaw, rad) or None; shape : the body (see :meth:`Tracker._body`);
         surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None."""
         self.id, self.config, self.cameras = label.id, config, cameras
+        self.last_seen_s = 0.0
         self.heading, self.shape = heading, shape
         self._start(label, rng, surface)
 
@@ -328,9 +343,17 @@ class Tracker:
         self.rng = np.random.default_rng(seed)
         self.people: dict[int, PersonTracker] = {}
         self._centres: dict[int, list] = {}  # recent label centres, for the walking direction
+        self._lost: dict[int, _Lost] = {}  # people whose label is gone, by person ID (see _reidentify)
+        self._labels: LabelFrame | None = None
+
+    @property
+    def last_labels(self) -> LabelFrame | None:
+        """Stage 2's labels and masks of the last frame :meth:`step` ran on (None before the first; for viewers)."""
+        return self._labels
 
     def step(self, depth_m: dict, index: int = 0, timestamp_s: float = 0.0) -> FrameEstimate:
         seg = self.segmenter.step(depth_m, index, timestamp_s)  # III-A and III-B
+        self._labels = seg.labels
         grid, labels = self.segmenter.grid, seg.labels
         t0 = time.perf_counter()
         estimates, soft_ok = [], None
@@ -341,15 +364,15 @@ class Tracker:
             if label.id not in self.people and not self._formed(history):
                 continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
             if label.id not in self.people:
-                self.people[label.id] = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history),
-                                                      self._body(history), surface_point(grid.cameras, depth_m, labels.masks, label.id))
+                self.people[label.id] = self._new_person(label, history, grid, depth_m, labels, timestamp_s)
             person = self.people[label.id]
+            person.last_seen_s = timestamp_s
             person.heading = self._heading(history)
             if soft_ok is None and self.config.likelihood.soft_silhouette:
                 soft_ok = {c.name: self._not_background(grid, c, depth_m[c.name]) for c in grid.cameras}
             estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok))
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
-            del self.people[gone]
+            self._lose(self.people.pop(gone), self._centres.get(gone, []))
         for gone in set(self._centres) - set(self.segmenter.labeller.tracker.active_ids):
             del self._centres[gone]
         if self.config.hold_still_people:
@@ -358,6 +381,52 @@ class Tracker:
                 grid.hold_moving(spheres[:, :3], spheres[:, 3] + grid.box.resolution_m)
         seconds = {"stage1": seg.stage1_s, "stage2": seg.stage2_s, "stage3": time.perf_counter() - t0}
         return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
+
+    def _new_person(self, label: Label, history, grid, depth_m, labels: LabelFrame, timestamp_s: float) -> "PersonTracker":
+        """A body for a label just taken for a person: a person lost nearby keeps their ID and body."""
+        lost = self._reidentify(label, {other.id for other in labels.labels}, timestamp_s)
+        shape = self._body(history) if lost is None else lost.shape
+        person = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history), shape,
+                               surface_point(grid.cameras, depth_m, labels.masks, label.id))
+        if lost is not None:
+            person.id = lost.person_id
+        return person
+
+    def _lose(self, person: "PersonTracker", history) -> None:
+        """Remember a person whose label is gone (see :meth:`_reidentify`)."""
+        self._lost[person.id] = self._as_lost(person, history)
+
+    def _as_lost(self, person: "PersonTracker", history) -> "_Lost":
+        """Where a person was last seen, how fast their label walked (over its last person-sized frames), their body."""
+        rows = [row for row in history if row[4] >= self.config.min_person_cells][-HEADING_FRAMES:]
+        velocity = (rows[-1][:2] - rows[0][:2]) / (len(rows) - 1) * self.fps if len(rows) >= 2 else np.zeros(2)
+        return _Lost(person.id, person.centre[:2].copy(), velocity, person.last_seen_s, person.shape)
+
+    def _reidentify(self, label: Label, present: set, timestamp_s: float) -> "_Lost | None":
+        """Two people crossing: the one behind is hidden, their label is lost, and a new label forms
+        when they come out. The candidates are the people lost within ``reid_window_s`` and those whose
+        label is missing from this frame (stage 2 keeps a missing label for a while); the one nearest to
+        the new label, if within ``reid_gate_m`` of where they were heading (walking on for at most
+        1 s), is taken for it, and a missing label's body is ended."""
+        window = self.config.reid_window_s
+        self._lost = {k: v for k, v in self._lost.items() if timestamp_s - v.seen_s <= window}
+        candidates = [(None, lost) for lost in self._lost.values()]
+        candidates += [(key, self._as_lost(person, self._centres.get(key, []))) for key, person in self.people.items()
+                       if key not in present and timestamp_s - person.last_seen_s <= window]
+        best, best_distance = None, self.config.reid_gate_m
+        for key, lost in candidates:
+            ahead = lost.centre_xy + lost.velocity_xy * min(timestamp_s - lost.seen_s, 1.0)
+            distance = float(np.linalg.norm(label.centre_m[:2] - ahead))
+            if distance <= best_distance:
+                best, best_distance = (key, lost), distance
+        if best is None:
+            return None
+        key, lost = best
+        if key is None:
+            del self._lost[lost.person_id]
+        else:
+            del self.people[key]
+        return lost
 
     @staticmethod
     def _not_background(grid, camera, depth) -> np.ndarray:

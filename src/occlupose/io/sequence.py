@@ -335,8 +335,13 @@ class SequenceReader(DepthRecording):
 
 
 def open_sequence(folder, strict: bool = False):
-    """Open a recording folder in the native format or in the paper's (Inria) dataset layout."""
+    """Open a recording folder in the native format or in the paper's (Inria) dataset layout, or a
+    ROS bag (its only depth topic, see :class:`~occlupose.io.rosbag.RosbagReader`)."""
     folder = Path(folder)
+    from .rosbag import RosbagReader, is_rosbag
+
+    if is_rosbag(folder):
+        return RosbagReader(folder, strict=strict)
     if (folder / "sequence.toml").exists() or not (folder / "rgb_depth_pos.txt").exists():
         return SequenceReader(folder, strict=strict)
     from .inria import InriaSequenceReader
