@@ -161,12 +161,15 @@ def test_csv_has_one_row_per_frame_person_and_joint_with_the_jsonl_values(synthe
     with out.open(newline="") as handle:
         rows = list(csv.reader(handle))
     assert tuple(rows[0]) == CSV_HEADER
-    expected = [[line["frame"], line["timestamp_s"], p["id"], name, *p["joints"][j], p["joints_visible"][j], p["confidence"]]
+    expected = [[line["frame"], line["timestamp_s"], p["id"], name, *p["joints"][j], p["joints_visible"][j], p["confidence"],
+                 int(p["paused"])]
                 for line in lines for p in line["people"] for j, name in enumerate(JOINT_NAMES)]
     assert len(rows) - 1 == len(expected) == 15 * sum(len(line["people"]) for line in lines)
     for row, want in zip(rows[1:], expected):
         assert int(row[0]) == want[0] and float(row[1]) == want[1] and int(row[2]) == want[2] and row[3] == want[3]
         assert [float(v) for v in row[4:7]] == want[4:7] and int(row[7]) == want[7] and float(row[8]) == want[8]
+        assert int(row[9]) == want[9]
+    assert any(int(row[9]) == 1 for row in rows[1:])  # the synthetic file has a paused person
 
 
 # ---- BVH -------------------------------------------------------------------------------------

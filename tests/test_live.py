@@ -359,3 +359,11 @@ def test_realsense_source_errors_and_stream_with_a_fake_library(monkeypatch):
         for frame in source.frames():
             got.append(frame)
     assert [f.timestamp_s for f in got] == pytest.approx([0.033, 0.066, 0.099]) and got[0].depth_m["realsense"][0, 0] == np.float32(1.501)
+
+
+def test_track_live_refuses_the_viewer_with_one_line(tmp_path, capsys):
+    from occlupose.cli import main
+
+    assert main(["track", "--live", "replay:nowhere", "--viz", "--out", str(tmp_path / "p.jsonl"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "not available with --live" in err and err.count("\n") == 1

@@ -147,6 +147,10 @@ def _cmd_track(args) -> int:
         print("occlupose: usage: occlupose track RECORDING, or occlupose track --live SOURCE", file=sys.stderr)
         return 2
     export_out = _track_export_path(args, out)  # --format: checked before tracking, a refusal comes before the work
+    if args.live is not None and (args.viz or args.save):
+        print("occlupose: --viz / --save are not available with --live yet: record the session "
+              "(occlupose record) and view it with occlupose view", file=sys.stderr)
+        return 2
     if args.live is not None:
         code = _cmd_track_live(args, out)  # --format: the frame rate from the live timestamps
         return code if code or export_out is None else _export(out, args.format, export_out, None, args.force)

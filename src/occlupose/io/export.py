@@ -3,8 +3,9 @@
 :func:`read_poses` reads the JSON lines back; :func:`export_poses` writes one format:
 
 - **CSV**, one row per frame, person and joint: ``frame,timestamp_s,person,joint,x_m,y_m,z_m,
-  visible,confidence`` (world metres, z up, joint names of :data:`occlupose.joints.JOINT_NAMES`;
-  ``visible`` is 0 or 1). Only the people a frame holds, paused ones included (their pose is held).
+  visible,confidence,paused`` (world metres, z up, joint names of :data:`occlupose.joints.JOINT_NAMES`;
+  ``visible`` and ``paused`` are 0 or 1). Only the people a frame holds, paused ones included (their
+  pose is held while the torso is hidden; ``paused`` = 1 tells them apart).
 - **BVH**, one skeleton per person, Y up, metres: see :mod:`occlupose.io.bvh`. With several people,
   one file per person: ``OUT`` stem + ``_person{id}``, e.g. ``poses_person1.bvh``.
 - **C3D** (needs ezc3d: ``pip install 'occlupose[c3d]'``): one point per person and joint, labelled
@@ -36,7 +37,7 @@ __all__ = ["FORMATS", "ExportError", "IncompleteLineWarning", "PersonPose", "Pos
 
 #: The formats and their file suffixes.
 FORMATS: dict[str, str] = {"csv": ".csv", "bvh": ".bvh", "c3d": ".c3d"}
-CSV_HEADER = ("frame", "timestamp_s", "person", "joint", "x_m", "y_m", "z_m", "visible", "confidence")
+CSV_HEADER = ("frame", "timestamp_s", "person", "joint", "x_m", "y_m", "z_m", "visible", "confidence", "paused")
 _N_DOF = 25
 
 
@@ -231,7 +232,7 @@ def write_csv(poses: Poses, out) -> Path:
             for person in frame.people:
                 for j, name in enumerate(JOINT_NAMES):
                     writer.writerow([frame.index, frame.timestamp_s, person.id, name, *person.joints_m[j].tolist(),
-                                     int(person.joints_visible[j]), person.confidence])
+                                     int(person.joints_visible[j]), person.confidence, int(person.paused)])
     return out
 
 
