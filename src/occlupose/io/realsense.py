@@ -23,7 +23,7 @@ import numpy as np
 
 from ..camera import Camera, Intrinsics
 from ..errors import OcclusionPoseError
-from .rosbag import CameraPose, place_camera
+from .placement import CameraPose, place_camera
 from .sequence import Frame
 
 __all__ = ["RealSenseError", "RealSenseSource", "camera_from_intrinsics", "depth_from_depth_frame", "frame_from_depth_frame",
