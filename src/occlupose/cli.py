@@ -354,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     label.add_argument("--force", action="store_true", help="replace --out if it exists")
     label.add_argument("--quiet", action="store_true")
     label.set_defaults(func=_cmd_label)
-    track = sub.add_parser("track", help="track the people of a recording (stages 1-3; work in progress) and write poses as JSON lines")
+    track = sub.add_parser("track", help="track the people of a recording or a live source (stages 1-3) and write poses as JSON lines")
     track.add_argument("sequence", nargs="?", help="a recording: sequence folder, the paper's layout or a ROS bag")
     _add_recording_options(track)
     track.add_argument("--live", default=None, metavar="SOURCE", help="track a live source instead: realsense, "
