@@ -62,6 +62,7 @@ def test_the_demo_writes_poses_and_scores_them_against_the_ground_truth(demo):
         for person in line["people"]:
             joints = np.array(person["joints"])
             assert joints.shape == (15, 3) and np.isfinite(joints).all() and len(person["pose"]) == 25
+            assert 0.0 <= person["confidence"] <= 1.0 and (person["confidence"] == 0.0) >= person["paused"]
             segments, radii = np.array(person["segments"]), np.array(person["radii"])
             assert segments.shape == (10, 2, 3) and radii.shape == (10, 2) and (radii > 0).all()
             # the parts join at the joints: the left upper arm runs shoulder -> elbow, the right shin knee -> ankle

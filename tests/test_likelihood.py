@@ -263,6 +263,23 @@ def test_the_true_pose_scores_zero_and_shifts_score_worse_monotonically(observed
     assert likelihood.sigma((seg + [0, 0.05, 0])[None], rad)[0] > 0  # 5 cm further away also costs
 
 
+def test_agreement_is_one_for_the_true_pose_and_falls_as_it_shifts(observed):
+    """The tracker's confidence: 1 - sigma / (pixels in the union of the two silhouettes)."""
+    camera, depth, mask, seg, rad = observed
+    likelihood = Likelihood(camera, depth, mask)
+    values = [likelihood.agreement(seg + [dx, 0.0, 0.0], rad) for dx in (0.0, 0.05, 0.10, 0.30, 5.0)]
+    assert values[0] == 1.0 and all(0.0 <= v <= 1.0 for v in values)
+    assert (np.diff(values) < 0).all(), values
+    assert values[-1] == 0.0  # 5 m off: the two silhouettes do not meet, every pixel in their union costs 1
+    # by hand on the sampled grid: sigma over the count of pixels in either silhouette
+    roi = likelihood.rois[0]
+    shifted = seg + [0.10, 0.0, 0.0]
+    n = np.count_nonzero((render(roi, shifted, rad) > 0) | roi.silhouette)
+    assert values[2] == pytest.approx(1.0 - likelihood.sigma(shifted[None], rad)[0] / n)
+    nothing = Likelihood(camera, np.zeros(camera.shape), np.zeros(camera.shape, bool))
+    assert nothing.agreement(seg + [0.0, -50.0, 0.0], rad) == 0.0  # behind the camera, nothing observed
+
+
 @pytest.mark.parametrize("axis, angle", [((0, 1, 0), -1.0), ((1, 0, 0), 1.0)])  # out sideways; forward, towards the camera
 def test_an_arm_rotated_away_scores_worse(observed, axis, angle):
     camera, depth, mask, seg, rad = observed

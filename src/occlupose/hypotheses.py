@@ -613,6 +613,18 @@ class Likelihood:
         return sum(sigma_over_base(roi, base, base_index, segments, radii, moved_parts, self.params)
                    for roi, base in zip(self.rois, bases))
 
+    def agreement(self, segments, radii, active_parts=None) -> float:
+        """How well one hypothesis ``segments : (P, 2, 3)`` (world metres) explains the observation, in
+        [0, 1]: ``1 - sigma / (n * max(1, f_mismatch**2))``, with n the sampled pixels in the union of its
+        rendered silhouette and the observed one over the cameras (no pixel costs more than the
+        denominator's share). 1: every pixel matches in depth; 0: nothing does, or nothing to compare."""
+        segs = np.asarray(segments, dtype=np.float64)
+        total = float(self.sigma(segs[None], radii, active_parts)[0])
+        n = sum(int(np.count_nonzero((render(roi, segs, radii, active_parts) > 0) | roi.silhouette)) for roi in self.rois)
+        if n == 0:
+            return 0.0
+        return float(np.clip(1.0 - total / (n * max(1.0, self.params.f_mismatch ** 2)), 0.0, 1.0))
+
     def log_likelihood(self, segments, radii, active_parts=None, beta: float = 1.0) -> np.ndarray:
         """``(N,)`` ``-beta * sigma``."""
         return log_likelihood(self.sigma(segments, radii, active_parts), beta)

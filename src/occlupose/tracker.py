@@ -93,7 +93,9 @@ class TrackerConfig:
 
 @dataclass(frozen=True, eq=False)
 class PersonEstimate:
-    """One person in one frame: joints (15, 3) world metres, visibility flags, pose (25,), confidence,
+    """One person in one frame: joints (15, 3) world metres, visibility flags, pose (25,), confidence (in
+    [0, 1]: how well the estimated body explains the person's depth pixels, :meth:`Likelihood.agreement`;
+    0 while paused),
     and the fitted body's parts: ``segments_m (10, 2, 3)`` axis end points (world metres, proximal then
     distal, :data:`~occlupose.body.PART_NAMES` order) and ``radii_m (10, 2)`` (what the renderer draws)."""
 
@@ -300,15 +302,19 @@ class PersonTracker:
             for part in np.flatnonzero(state.reappeared):
                 widen[list(PART_DOFS[part])] = self.config.occlusion.widen
             estimate = self.filter.step(log_weight, rng, active=active, widen=widen)
-            self.pose, self.confidence = np.array(estimate.mean), float(estimate.fit)
+            self.pose = np.array(estimate.mean)
             if self.config.hidden_legs_on_floor:
                 self._rest_hidden_legs(state.visible)
+            self.confidence = likelihood.agreement(forward_kinematics(self.pose[None], self.shape).segments[0],
+                                                   self.shape.radii(), state.visible)
             # our addition: the body faces away from where the label walks (front and back look
             # alike); after TURNED_FRAMES such frames, start again facing the walking direction
             turned = self.heading is not None and np.cos(self.pose[3] - self.heading) < -0.5
             self.turned_frames = self.turned_frames + 1 if turned else 0
             if self.turned_frames >= TURNED_FRAMES:
                 self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
+        else:
+            self.confidence = 0.0  # paused: the torso is hidden, nothing is estimated
         body = forward_kinematics(self.pose[None], self.shape)
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
