@@ -169,3 +169,20 @@ def test_hidden_legs_stand_on_the_floor_under_the_pelvis():
         np.testing.assert_allclose(knees[:, 0], ankles[:, 0], atol=0.02)  # the shin vertical
         assert (knees[:, 0] >= -0.02).all()  # the knees forward, never behind
     assert floor_leg_angles(0.45, 0.0, shape)[1] > np.radians(75)  # seated: the thigh about horizontal
+
+
+def test_the_diffusion_scale_scales_the_motion_model_and_the_start_spread():
+    from occlupose.tracker import DIFFUSION, _state_model
+
+    np.testing.assert_allclose(_state_model(0.5).sigma, 0.5 * DIFFUSION)
+    with pytest.raises(ValueError, match="diffusion_scale"):
+        TrackerConfig(diffusion_scale=0.0)
+    # the same seed and scale give the same poses; another scale, other poses
+    blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=20, height_m=1.75, radius_m=0.2)
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=12)
+    poses = {}
+    for scale in (1.0, 0.5):
+        tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=30, n_layers=2, diffusion_scale=scale), seed=3)
+        poses[scale] = [p.pose for f in range(12) for p in tracker.step(scene.render(f), f).people]
+    assert poses[1.0] and len(poses[1.0]) == len(poses[0.5])
+    assert not np.allclose(poses[1.0][-1], poses[0.5][-1])

@@ -64,6 +64,7 @@ class TrackerConfig:
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
+    diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
     reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
     reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
 
@@ -72,7 +73,7 @@ class TrackerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m", "reid_window_s", "reid_gate_m"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m", "reid_window_s", "reid_gate_m", "diffusion_scale"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
@@ -80,6 +81,8 @@ class TrackerConfig:
             raise ValueError(f"Expected body_height_m between 1.0 and 2.3 metres or None, got {self.body_height_m!r}")
         if self.body_width_m is not None and not (isinstance(self.body_width_m, (int, float)) and 0.2 <= self.body_width_m <= 0.8):
             raise ValueError(f"Expected body_width_m (shoulder breadth) between 0.2 and 0.8 metres or None, got {self.body_width_m!r}")
+        if not self.diffusion_scale > 0:
+            raise ValueError(f"Expected diffusion_scale > 0 (a factor on the diffusion), got {self.diffusion_scale!r}")
         if self.method not in ("ours", "apf", "ps"):
             raise ValueError(f"Expected 'method' to be ours, apf or ps, got {self.method!r}")
 
@@ -127,10 +130,10 @@ class FrameEstimate:
     seconds: dict  # time per stage
 
 
-def _state_model() -> StateModel:
+def _state_model(diffusion_scale: float = 1.0) -> StateModel:
     order = ("torso", "head", "left_arm", "right_arm", "left_leg", "right_leg")
     partitions = tuple((name, np.array(PARTITION_DOFS[name])) for name in order)
-    return StateModel(DIFFUSION, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1], PERIODIC_DOFS)
+    return StateModel(DIFFUSION * diffusion_scale, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1], PERIODIC_DOFS)
 
 
 def _moved_parts(dofs) -> np.ndarray:
@@ -265,8 +268,8 @@ class PersonTracker:
         # facing: where the label walks to (people walk forwards), else the cameras
         yaw = self.heading if self.heading is not None else float(np.arctan2(towards[1], towards[0]))
         pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
-        self.filter = ParticleFilter(_state_model(), config.filter_settings())
-        spread = DIFFUSION * 2.0
+        self.filter = ParticleFilter(_state_model(config.diffusion_scale), config.filter_settings())
+        spread = DIFFUSION * config.diffusion_scale * 2.0
         spread[2] = 0.05
         spread[3] = 0.3 if self.heading is not None else np.pi / 2  # unknown orientation: search it widely
         self.filter.init(pose, spread, rng)
