@@ -208,19 +208,22 @@ def test_ctrl_c_ends_a_recording_with_its_sequence_toml(sequence_dir, tmp_path):
 
 
 def test_sigint_ends_occlupose_record_cleanly(sequence_dir, tmp_path):
-    """A real Ctrl-C (SIGINT) to `occlupose record`, replaying ten times slower than real time (10 s)."""
+    """A real Ctrl-C (SIGINT) to `occlupose record`, replaying 50 times slower than real time (a frame
+    every 5 s). Frames due while the subprocess still compiles its kernels come in a burst (on a busy
+    CI machine the first frame took over 9 s, and at a frame a second all ten were written before the
+    signal), so the pace leaves room for the signal after the second frame."""
     import os
     import signal
     import subprocess
     import time
 
-    slow = ("import sys, occlupose.live as live; live.open_live_source.__defaults__ = (None, 0.1); "
+    slow = ("import sys, occlupose.live as live; live.open_live_source.__defaults__ = (None, 0.02); "
             "from occlupose.cli import main; sys.exit(main(sys.argv[1:]))")
     out = tmp_path / "rec"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen([sys.executable, "-c", slow, "record", f"replay:{sequence_dir}", str(out)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + TIMEOUT_S
+    deadline = time.monotonic() + 4 * TIMEOUT_S  # the subprocess may need long to start on a busy machine
     written = lambda: len(list(out.glob("depth/kinect/0*.png")))  # noqa: E731 (not the writer's .tmp-*.png files)
     while written() < 2 and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
