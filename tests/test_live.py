@@ -5,7 +5,6 @@ on fake pyrealsense2 objects (the library cannot load on this machine)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
@@ -28,17 +27,9 @@ TIMEOUT_S = 30.0  # every loop below must end well within this (a deadlock fails
 
 
 @pytest.fixture(scope="module")
-def sequence_dir(tmp_path_factory):
-    """The demo scene's first second at 10 fps through a 160 x 120 camera (10 frames)."""
-    from occlupose.demo import demo_scenario
-    from occlupose.sim.simulate import simulate
-
-    scenario = demo_scenario(duration_s=1.0)
-    small = {"fx": 142.5, "fy": 142.5, "cx": 79.5, "cy": 59.5, "width": 160, "height": 120}
-    camera = dataclasses.replace(scenario.cameras[0], intrinsics=small)
-    out = tmp_path_factory.mktemp("live") / "seq"
-    simulate(dataclasses.replace(scenario, cameras=(camera,), fps=10.0), out, progress=False)
-    return out
+def sequence_dir(small_demo_dir):
+    """The demo scene's first second at 10 fps through a 160 x 120 camera (10 frames; tests/conftest.py)."""
+    return small_demo_dir
 
 
 def _within(function, timeout_s=TIMEOUT_S):

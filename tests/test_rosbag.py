@@ -31,17 +31,9 @@ DISTORTION = (0.05, -0.01, 0.001, -0.002, 0.0005)
 
 
 @pytest.fixture(scope="module")
-def sequence(tmp_path_factory):
-    """The demo scene's first second at 10 fps through a 160 x 120 camera (10 frames, about a second)."""
-    from occlupose.demo import demo_scenario
-    from occlupose.sim.simulate import simulate
-
-    scenario = demo_scenario(duration_s=1.0)
-    small = {"fx": 142.5, "fy": 142.5, "cx": 79.5, "cy": 59.5, "width": 160, "height": 120}
-    camera = dataclasses.replace(scenario.cameras[0], intrinsics=small)
-    out = tmp_path_factory.mktemp("rosbag") / "seq"
-    simulate(dataclasses.replace(scenario, cameras=(camera,), fps=10.0), out, progress=False)
-    return open_sequence(out)
+def sequence(small_demo_dir):
+    """The demo scene's first second at 10 fps through a 160 x 120 camera (10 frames; tests/conftest.py)."""
+    return open_sequence(small_demo_dir)
 
 
 # ----------------------------------------------------------------------------------- writing bags

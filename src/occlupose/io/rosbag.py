@@ -22,7 +22,7 @@ import numpy as np
 from ..camera import Camera, Intrinsics
 from ..errors import DepthImageError, SequenceFormatError
 from .depth_png import metres_from_depth_units
-from .sequence import DepthRecording, Frame, SequenceInfo, SkippedFrameWarning, log
+from .sequence import DepthRecording, Frame, SequenceInfo
 
 __all__ = ["RosbagReader", "RosbagError", "is_rosbag", "CameraPose", "FloorFit", "place_camera", "fit_floor",
            "T_world_camera_from_floor", "camera_from_info", "depth_from_image", "DEPTH_ENCODINGS"]
@@ -245,11 +245,7 @@ class RosbagReader(DepthRecording):
             try:
                 yield self._decode(index, raw)
             except SequenceFormatError as exc:
-                if self.strict:
-                    raise
-                self.skipped.append((index, str(exc)))
-                log.warning("skipping frame %d: %s", index, exc)
-                warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=2)
+                self._skip(index, exc)
 
     def groundtruth(self):
         return None

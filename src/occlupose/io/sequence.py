@@ -300,11 +300,15 @@ class DepthRecording:
             try:
                 yield self.frame(index)
             except SequenceFormatError as exc:
-                if self.strict:
-                    raise
-                self.skipped.append((index, str(exc)))
-                log.warning("skipping frame %d: %s", index, exc)
-                warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=2)
+                self._skip(index, exc)
+
+    def _skip(self, index: int, exc: SequenceFormatError) -> None:
+        """A bad frame: raise when ``strict``, else count it in ``skipped``, log it and warn."""
+        if self.strict:
+            raise exc
+        self.skipped.append((index, str(exc)))
+        log.warning("skipping frame %d: %s", index, exc)
+        warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=3)
 
 
 class SequenceReader(DepthRecording):
