@@ -199,16 +199,16 @@ def test_ctrl_c_ends_a_recording_with_its_sequence_toml(sequence_dir, tmp_path):
 
 
 def test_sigint_ends_occlupose_record_cleanly(sequence_dir, tmp_path):
-    """A real Ctrl-C (SIGINT) to `occlupose record`, replaying 50 times slower than real time (a frame
-    every 5 s). Frames due while the subprocess still compiles its kernels come in a burst (on a busy
-    CI machine the first frame took over 9 s, and at a frame a second all ten were written before the
-    signal), so the pace leaves room for the signal after the second frame."""
+    """A real Ctrl-C (SIGINT) to `occlupose record`, replaying ten times slower than real time (10 s).
+    The child restores Python's Ctrl-C handler: a test run started in the background of a shell
+    inherits SIGINT ignored, and Python then installs none (the recording ran to its end, unstopped)."""
     import os
     import signal
     import subprocess
     import time
 
-    slow = ("import sys, occlupose.live as live; live.open_live_source.__defaults__ = (None, 0.02); "
+    slow = ("import signal, sys, occlupose.live as live; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "live.open_live_source.__defaults__ = (None, 0.1); "
             "from occlupose.cli import main; sys.exit(main(sys.argv[1:]))")
     out = tmp_path / "rec"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
