@@ -67,17 +67,23 @@ def _add_recording_options(parser) -> None:
                              "z = 0; pitch > 0 looks down); default: fitted to the floor in the first frame")
 
 
-def _cmd_track_live(args, out: Path) -> int:
+def _track_config(args):
+    """`track`'s configuration: the --config file's (else the defaults), with --method, --particles, --layers."""
     import dataclasses
 
     from .config import load_config
-    from .io.results import PosesWriter
-    from .live import LiveConfig, LiveLoop, LiveTracker, open_live_source
     from .tracker import TrackerConfig
 
     config = load_config(args.config) if args.config else TrackerConfig()
     overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
-    config = dataclasses.replace(config, **overrides)
+    return dataclasses.replace(config, **overrides)
+
+
+def _cmd_track_live(args, out: Path) -> int:
+    from .io.results import PosesWriter
+    from .live import LiveConfig, LiveLoop, LiveTracker, open_live_source
+
+    config = _track_config(args)
     source = open_live_source(args.live, camera_pose=args.camera_pose)
     if getattr(source, "placement", None) and not args.quiet:
         print(f"camera pose {source.placement}")
@@ -137,7 +143,7 @@ def _cmd_track(args) -> int:
 
     from .io.results import PosesWriter
     from .pipeline import grid_box_from_depth
-    from .tracker import Tracker, TrackerConfig
+    from .tracker import Tracker
 
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -156,13 +162,7 @@ def _cmd_track(args) -> int:
         return code if code or export_out is None else _export(out, args.format, export_out, None, args.force)
     reader = _open_recording(args)
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
-    import dataclasses
-
-    from .config import load_config
-
-    config = load_config(args.config) if args.config else TrackerConfig()
-    overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
-    config = dataclasses.replace(config, **overrides)
+    config = _track_config(args)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed, fps=reader.info.fps)
     viewer = _track_viewer(args, reader, box)  # --viz / --save: rerun, fed as it tracks
     started = time.perf_counter()
