@@ -8,6 +8,7 @@ import pytest
 
 from occlupose.cli import main
 from occlupose.config import COMMENTS, ConfigError, config_from_dict, defaults_toml, load_config
+from occlupose.filters import PRESETS
 from occlupose.tracker import TrackerConfig
 
 
@@ -21,7 +22,7 @@ def test_every_parameter_has_a_one_line_comment():
     text = defaults_toml()
     body = [line for line in text.splitlines() if line and not line.startswith(("[", "#"))]
     assert all(" # " in line for line in body)
-    assert sum(len(v) for v in COMMENTS.values()) == len(body) + text.count("# occlusion_handling = (unset)")
+    assert sum(len(v) for v in COMMENTS.values()) == len(body) + text.count(" = (unset)")
 
 
 def test_values_are_applied(tmp_path):
@@ -30,6 +31,10 @@ def test_values_are_applied(tmp_path):
     config = load_config(path)
     assert config.grid.hmm.psi == 1e-10 and config.method == "apf" and config.n_particles == 50
     assert config.likelihood.subsample == 2 and config.filter_settings().n_particles == 50
+    path.write_text("[tracker]\nmethod = 'apf'\nsurvival = 0.25\n")
+    assert load_config(path).filter_settings().survival == 0.25
+    path.write_text("[tracker]\nsurvival = 0\n")  # 0: the method's preset
+    assert load_config(path).survival is None and load_config(path).filter_settings() == PRESETS["ours"]
 
 
 @pytest.mark.parametrize("text, match", [
@@ -39,6 +44,8 @@ def test_values_are_applied(tmp_path):
     ("[tracker]\nmethod = 'kalman'\n", r"\[tracker\]: Expected 'method' to be ours, apf or ps, got 'kalman'"),
     ("[camera]\nfx = 1\n", r"unknown section \[camera\]"),
     ("[occlusion]\nhidden_fraction = 1.5\n", r"\[occlusion\]: Expected hidden_fraction"),
+    ("[tracker]\nsurvival = 1.5\n", r"\[tracker\]: Expected survival in \(0, 1\)"),
+    ("[tracker]\nmethod = 'ps'\nsurvival = 0.3\n", r"Expected no survival for 'ps'"),
 ])
 def test_bad_configurations_name_the_key(tmp_path, text, match):
     path = tmp_path / "bad.toml"

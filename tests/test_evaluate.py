@@ -24,7 +24,7 @@ from occlupose.evaluation import EvaluationError, config_with, evaluate
 from occlupose.evaluation.metrics import (MetricParams, frame_error, joint_error, longest_bad_run_s,
                                           occlusion_intervals, score_sequence, summarise_runs)
 from occlupose.evaluation.report import markdown_to_html, paper_table
-from occlupose.evaluation.runner import build_jobs, find_sequences, read_result
+from occlupose.evaluation.runner import _up_to_date, build_jobs, find_sequences, read_result, write_result
 from occlupose.tracker import TrackerConfig
 
 FPS = 10.0  # hand-built sequences: 2 s = 20 frames
@@ -314,6 +314,25 @@ def test_corrupt_or_stale_results_are_recomputed(reference, suite, tmp_path):
     changed = evaluate([suite / SEQUENCES[0]], out, ("ours", "ps"), 1, config_with(TrackerConfig(), 31, 2), progress=False)
     assert (changed.computed, changed.reused) == (2, 0)  # other particles: other parameters; PS runs without layers
     assert read_result(out / "runs" / f"{SEQUENCES[0]}__ours__run0.npz").params["config"]["n_particles"] == 31
+
+
+def test_a_result_stored_before_a_key_that_is_unset_existed_is_still_up_to_date(reference, tmp_path):
+    path = reference / "runs" / f"{SEQUENCES[0]}__apf__run0.npz"
+    stored = read_result(path).params
+    assert stored["resolved"]["filter"] == {"kind": "APF", "n_particles": 30, "n_layers": 2, "survival": 0.5}
+    assert _up_to_date(path, stored) and not _up_to_date(path, {**stored, "seed": stored["seed"] + 1})
+    new_keys = ("survival", "search_hidden_legs")
+    for method in ("apf", "ours"):
+        # a result as occlupose wrote it before those keys and ``resolved`` existed
+        path = reference / "runs" / f"{SEQUENCES[0]}__{method}__run0.npz"
+        result = read_result(path)
+        old = {k: v for k, v in result.params.items() if k != "resolved"}
+        old["config"] = {k: v for k, v in old["config"].items() if k not in new_keys}
+        arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
+        copy = write_result(tmp_path / path.name, old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
+                                                        "skipped_frames": result.skipped_frames})
+        # APF's preset is what it was (Deutscher's 0.5): still up to date; OURS' changed (0.3, legs searched): stale
+        assert _up_to_date(copy, result.params) == (method == "apf")
 
 
 def test_sigkill_and_restart_lose_nothing_and_give_the_same_report(reference, suite, tmp_path):

@@ -97,10 +97,27 @@ def test_read_poses_reads_every_field_and_the_frame_rate(synthetic):
             assert person.id == data["id"] and person.paused == data["paused"] and person.confidence == data["confidence"]
             assert np.array_equal(person.joints_m, data["joints"]) and np.array_equal(person.pose, data["pose"])
             assert np.array_equal(person.joints_visible, np.array(data["joints_visible"], bool))
+            assert np.array_equal(person.parts_visible, np.ones(10, bool))
+            assert person.segments_m is None and person.radii_m is None  # the lines hold no parts
     assert poses.frame_rate() == pytest.approx(FPS, rel=1e-6)
     track = poses.track(2)
     assert track.present.tolist() == [f not in ABSENT[2] for f in range(N_FRAMES)]
     assert np.isnan(track.joints_m[~track.present]).all() and np.isfinite(track.joints_m[track.present]).all()
+
+
+def test_read_poses_reads_the_bodys_parts_when_a_line_holds_them(synthetic):
+    path, lines, _ = synthetic
+    rng = np.random.default_rng(2)
+    segments, radii = np.round(rng.normal(size=(10, 2, 3)), 4), np.round(rng.uniform(0.03, 0.2, (10, 2)), 4)
+    parts_visible = rng.integers(0, 2, 10)
+    person = dict(lines[5]["people"][0], segments=segments.tolist(), radii=radii.tolist(), parts_visible=parts_visible.tolist())
+    _write(path, [{**lines[5], "people": [person]}])
+    read = read_poses(path).frames[0].people[0]
+    assert np.array_equal(read.segments_m, segments) and np.array_equal(read.radii_m, radii)
+    assert np.array_equal(read.parts_visible, parts_visible.astype(bool))
+    _write(path, [{**lines[5], "people": [dict(person, radii=radii[:9].tolist())]}])
+    with pytest.raises(ExportError, match=r"line 1: expected 'radii' a finite 10x2 array, got shape \(9, 2\)"):
+        read_poses(path)
 
 
 def test_read_poses_skips_an_incomplete_last_line_with_a_warning(synthetic):

@@ -69,10 +69,10 @@ def test_ps_weights_are_the_likelihood_as_is():
     assert e.survival == pytest.approx(survival_rate(e.weights))
 
 
-@pytest.mark.parametrize("settings", [APF(200, 4), Combined(200, 3)])
+@pytest.mark.parametrize("settings", [APF(200, 4), Combined(200, 3), Combined(200, 3, 0.3)])
 def test_annealed_filters_end_on_the_target_survival(settings):
     _, estimates = track(settings, n_frames=2)
-    assert estimates[-1].survival == pytest.approx(0.5, abs=1e-3)
+    assert estimates[-1].survival == pytest.approx(settings.survival, abs=1e-3)
 
 
 def test_fit_grows_as_the_filter_converges():
@@ -153,7 +153,7 @@ def test_partitioned_filters_search_the_partitions_in_kinematic_order():
 
 def test_presets_are_the_papers_settings_and_their_costs():
     model = body_model()
-    assert PRESETS["ours"] == Combined(200, 5) and PRESETS["apf"] == APF(200, 10) and PRESETS["ps"] == PS(2000)
+    assert PRESETS["ours"] == Combined(200, 5, 0.3) and PRESETS["apf"] == APF(200, 10, 0.5) and PRESETS["ps"] == PS(2000)
     costs = {name: evaluations_per_frame(s, model) for name, s in PRESETS.items()}
     assert costs == {"ours": 200 * 5 * 6, "apf": 200 * 10, "ps": 2000 * 6}
     visible = model.dofs(["torso", "head", "left_arm", "right_arm"])
@@ -161,13 +161,18 @@ def test_presets_are_the_papers_settings_and_their_costs():
 
 
 def test_make_filter_overrides():
-    assert make_filter("ours", n_particles=100) == Combined(100, 5)
+    assert make_filter("ours", n_particles=100) == Combined(100, 5, 0.3)
     assert make_filter("apf", n_layers=3) == APF(200, 3)
     assert make_filter("ps", n_particles=10) == PS(10)
     with pytest.raises(ValueError, match=r"among \['apf', 'ours', 'ps'\], got 'pf'"):
         make_filter("pf")
     with pytest.raises(ValueError, match="Expected no n_layers for 'ps'"):
         make_filter("ps", n_layers=3)
+    assert make_filter("apf", survival=0.3) == APF(200, 10, 0.3)
+    assert make_filter("ours", n_layers=2, survival=0.2) == Combined(200, 2, 0.2)
+    assert make_filter("ours", survival=0.5) == Combined(200, 5)  # Deutscher's rate
+    with pytest.raises(ValueError, match="Expected no survival for 'ps'"):
+        make_filter("ps", survival=0.3)
 
 
 # ------------------------------------------------------------------------------------ occlusion, widen, limits

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from occlupose.grid import GridBox, OccupancyGrid
 from occlupose.labelling import Labeller
 from occlupose.occlusion import JOINT_PART, PartVisibility, spheres_seen
 from occlupose.scene import Blob, Box, Scene
-from occlupose.tracker import Tracker, TrackerConfig
+from occlupose.tracker import LEG_PARTS, PersonTracker, Tracker, TrackerConfig
 
 CAM = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
 ROOM = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
@@ -129,8 +131,9 @@ def test_the_configuration_and_the_tracker_reject_bad_values():
         Tracker([CAM], BOX, TrackerConfig(), fps=0.0)
 
 
-def _history(n, step_m, cells=400, top=1.8, across=0.55):
-    return [np.array([0.1 + i * step_m, 0.5, top, across, cells]) for i in range(n)]
+def _history(n, step_m, cells=400, top=1.8, across=0.55, dt_s=0.0):
+    """Rows as :meth:`Tracker._observe` makes them; ``dt_s`` 0: no timestamps (all 0)."""
+    return [np.array([0.1 + i * step_m, 0.5, top, across, cells, i * dt_s]) for i in range(n)]
 
 
 def test_the_walking_direction_uses_the_recording_frame_rate_and_formed_labels_only():
@@ -141,6 +144,17 @@ def test_the_walking_direction_uses_the_recording_frame_rate_and_formed_labels_o
     assert at_5._heading(walking) is None  # too slow to tell at 5 fps
     forming = _history(6, 0.03, cells=50)  # a label still growing is not a walking person yet
     assert at_30._heading(forming) is None
+
+
+def test_the_walking_speed_counts_the_frames_a_live_source_dropped():
+    """A live source that keeps one frame in three (processed frames 0.1 s apart at a nominal 30 fps)."""
+    at_30 = Tracker([CAM], BOX, TrackerConfig(), fps=30.0)
+    slow = _history(6, 0.02, dt_s=0.1)  # 0.2 m/s over the timestamps, 0.6 m/s by frame count at 30 fps
+    assert at_30._velocity(slow) == pytest.approx([0.2, 0.0])
+    assert at_30._heading(slow) is None
+    assert at_30._heading(_history(6, 0.02)) == pytest.approx(0.0, abs=1e-9)  # no timestamps: 30 fps is believed
+    assert at_30._heading(_history(6, 0.04, dt_s=0.1)) == pytest.approx(0.0, abs=1e-9)  # 0.4 m/s
+    assert at_30._velocity(_history(1, 0.02, dt_s=0.1)).tolist() == [0.0, 0.0]
 
 
 def test_the_body_is_sized_from_the_label_unless_configured():
@@ -186,3 +200,24 @@ def test_the_diffusion_scale_scales_the_motion_model_and_the_start_spread():
         poses[scale] = [p.pose for f in range(12) for p in tracker.step(scene.render(f), f).people]
     assert poses[1.0] and len(poses[1.0]) == len(poses[0.5])
     assert not np.allclose(poses[1.0][-1], poses[0.5][-1])
+
+
+def test_hidden_legs_are_searched_while_the_person_walks_unless_configured_otherwise():
+    visible = np.ones(N_PARTS, bool)
+    visible[[7, 9]] = False  # both shins hidden (behind a couch)
+    visible[3] = False  # and the left forearm
+    legs = list(LEG_PARTS)
+    assert [PART_NAMES[p] for p in legs] == ["left_thigh", "left_shin", "right_thigh", "right_shin"]
+
+    def searched(mode, heading):
+        return PersonTracker._searched_parts(SimpleNamespace(config=TrackerConfig(search_hidden_legs=mode), heading=heading), visible)
+
+    for mode in (None, "walking"):
+        assert searched(mode, 0.5)[legs].all() and not searched(mode, 0.5)[3]  # walking: the legs, never the arm
+        assert searched(mode, None).tolist() == visible.tolist()  # standing: the paper's visible parts only
+    assert searched("always", None)[legs].all() and not searched("always", None)[3]
+    assert searched("never", 0.5).tolist() == visible.tolist()
+    assert TrackerConfig().hidden_legs_search == "walking"
+    with pytest.raises(ValueError, match="search_hidden_legs 'walking', 'always' or 'never', got 'sometimes'"):
+        TrackerConfig(search_hidden_legs="sometimes")
+

@@ -173,14 +173,14 @@ def test_bad_poses_files_and_arguments_are_one_line_errors(tracked, tmp_path, ca
     seq, poses, _, _ = tracked
     bad = tmp_path / "bad.jsonl"
     bad.write_text(poses.read_text().splitlines()[0] + "\n{not json\n")
-    with pytest.raises(ViewerError, match=r"bad.jsonl:2: expected a JSON object per line, got invalid JSON"):
+    with pytest.raises(ViewerError, match=r"bad.jsonl, line 2: expected a JSON object, got invalid JSON"):
         read_poses(bad)
     line = next(json.loads(t) for t in poses.read_text().splitlines() if json.loads(t)["people"])
     line["people"][0]["joints"] = line["people"][0]["joints"][:14]
     bad.write_text(json.dumps(line) + "\n")
-    with pytest.raises(ViewerError, match=r"bad.jsonl:1: expected 'joints' of person \d+ as finite numbers with shape \(15, 3\), got shape \(14, 3\)"):
+    with pytest.raises(ViewerError, match=r"bad.jsonl, line 1: expected 'joints' a finite 15x3 array, got shape \(14, 3\)"):
         read_poses(bad)
-    with pytest.raises(ViewerError, match="no such file"):
+    with pytest.raises(ViewerError, match="missing.jsonl: No such file"):
         read_poses(tmp_path / "missing.jsonl")
     assert main(["view", str(seq), "--save", str(tmp_path / "x.rrd"), "--background-every", "0", "--quiet"]) == 2
     assert main(["render-video", str(seq), "--poses", str(poses), "--out", str(tmp_path / "x.avi")]) == 2

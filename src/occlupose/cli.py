@@ -6,6 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_lab import (add_lab_commands, add_recording_options, export, open_recording, track_export_path, track_live,
+                      track_viewer)
+
 __all__ = ["main"]
 
 
@@ -18,7 +21,7 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    reader = _open_recording(args)
+    reader = open_recording(args)
     info = reader.info
     print(f"{args.sequence}: {info.frame_count} frames at {info.fps:g} fps ({type(reader).__name__})")
     for camera in info.cameras:
@@ -35,38 +38,6 @@ def _cmd_info(args) -> int:
     return 0
 
 
-# ------------------------------------------------------------------ bags, live sources, record (issue 6)
-def _open_recording(args):
-    """A sequence folder, the paper's layout, or a ROS bag with --topic / --info-topic / --camera-pose."""
-    from .errors import OcclusionPoseError
-    from .io import open_sequence
-    from .io.rosbag import RosbagReader, is_rosbag
-
-    strict = getattr(args, "strict", False)
-    if is_rosbag(args.sequence):
-        return RosbagReader(args.sequence, args.topic, args.info_topic, args.camera_pose, strict=strict)
-    if args.topic or args.info_topic or args.camera_pose:
-        raise OcclusionPoseError(f"--topic, --info-topic and --camera-pose are for ROS bags; {args.sequence} is not one")
-    return open_sequence(args.sequence, strict=strict)
-
-
-def _camera_pose(text: str):
-    from .io.rosbag import CameraPose
-
-    try:
-        return CameraPose.from_text(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _add_recording_options(parser) -> None:
-    parser.add_argument("--topic", default=None, help="ROS bag: the depth image topic (default: the only one)")
-    parser.add_argument("--info-topic", default=None, help="ROS bag: the CameraInfo topic (default: TOPIC's sibling camera_info)")
-    parser.add_argument("--camera-pose", type=_camera_pose, default=None, metavar="X,Y,Z,YAW,PITCH,ROLL",
-                        help="ROS bag or --live realsense: the camera's world pose (metres, degrees; world z up, floor "
-                             "z = 0; pitch > 0 looks down); default: fitted to the floor in the first frame")
-
-
 def _track_config(args):
     """`track`'s configuration: the --config file's (else the defaults), with --method, --particles, --layers."""
     import dataclasses
@@ -77,37 +48,6 @@ def _track_config(args):
     config = load_config(args.config) if args.config else TrackerConfig()
     overrides = {k: v for k, v in (("method", args.method), ("n_particles", args.particles), ("n_layers", args.layers)) if v is not None}
     return dataclasses.replace(config, **overrides)
-
-
-def _cmd_track_live(args, out: Path) -> int:
-    from .io.results import PosesWriter
-    from .live import LiveConfig, LiveLoop, LiveTracker, open_live_source
-
-    config = _track_config(args)
-    source = open_live_source(args.live, camera_pose=args.camera_pose)
-    if getattr(source, "placement", None) and not args.quiet:
-        print(f"camera pose {source.placement}")
-    with PosesWriter(out) as poses, LiveLoop(source, LiveConfig(queue_size=args.queue)) as loop:
-        try:
-            for _, estimate in loop.run(LiveTracker(source, config, args.seed)):
-                poses.write(estimate)
-        except KeyboardInterrupt:
-            pass  # Ctrl-C ends live tracking; the poses so far are written
-    print(f"{loop.report().summary()} (numba compilation included); poses written to {out}")
-    return 0
-
-
-def _cmd_record(args) -> int:
-    from .live import open_live_source, record
-
-    source = open_live_source(args.source, camera_pose=args.camera_pose)
-    if getattr(source, "placement", None):
-        print(f"camera pose {source.placement}")
-    print(f"recording {args.source} into {args.out_dir}" + (f" for {args.seconds:g} s" if args.seconds else "") + "; Ctrl-C stops")
-    written, report = record(source, args.out_dir, seconds=args.seconds)
-    print(f"{written} frames written to {args.out_dir} ({report.dropped} dropped); replay it with "
-          f"`occlupose track --live replay:{args.out_dir}` or track it with `occlupose track {args.out_dir}`")
-    return 0
 
 
 def _cmd_label(args) -> int:
@@ -152,19 +92,19 @@ def _cmd_track(args) -> int:
     if (args.live is None) == (args.sequence is None):
         print("occlupose: usage: occlupose track RECORDING, or occlupose track --live SOURCE", file=sys.stderr)
         return 2
-    export_out = _track_export_path(args, out)  # --format: checked before tracking, a refusal comes before the work
+    export_out = track_export_path(args, out)  # --format: checked before tracking, a refusal comes before the work
     if args.live is not None and (args.viz or args.save):
         print("occlupose: --viz / --save are not available with --live yet: record the session "
               "(occlupose record) and view it with occlupose view", file=sys.stderr)
         return 2
     if args.live is not None:
-        code = _cmd_track_live(args, out)  # --format: the frame rate from the live timestamps
-        return code if code or export_out is None else _export(out, args.format, export_out, None, args.force)
-    reader = _open_recording(args)
+        code = track_live(args, out, _track_config(args))  # --format: the frame rate from the live timestamps
+        return code if code or export_out is None else export(out, args.format, export_out, None, args.force)
+    reader = open_recording(args)
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     config = _track_config(args)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed, fps=reader.info.fps)
-    viewer = _track_viewer(args, reader, box)  # --viz / --save: rerun, fed as it tracks
+    viewer = track_viewer(args, reader, box)  # --viz / --save: rerun, fed as it tracks
     started = time.perf_counter()
     with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
         for frame in tqdm(reader, total=len(reader), desc=f"tracking ({config.method})", disable=args.quiet):
@@ -178,85 +118,7 @@ def _cmd_track(args) -> int:
     print(f"{n} frames in {elapsed:.1f} s ({n / max(elapsed, 1e-9):.1f} fps, numba compilation included), "
           f"{len(reader.skipped)} skipped; poses written to {out}")
     if export_out is not None:
-        return _export(out, args.format, export_out, reader.info.fps, args.force)
-    return 0
-
-
-def _track_export_path(args, out: Path):
-    """`track --format F`: the export's path (--out with F's suffix), refused early if it exists."""
-    from .io.export import FORMATS, ExportError, check_format
-
-    if args.format is None:
-        return None
-    to = check_format(args.format)
-    path = out.with_suffix(FORMATS[to])
-    if path == out:
-        raise ExportError(f"--out {out} has the suffix of --format {to}: name the poses file *.jsonl")
-    others = sorted(path.parent.glob(f"{path.stem}_person*{path.suffix}")) if to == "bvh" else []
-    existing = [str(p) for p in [path, *others] if p.exists()]
-    if existing and not args.force:
-        raise ExportError(f"{', '.join(existing)} exists; pass --force to replace it")
-    return path
-
-
-def _export(poses_path, to: str, out, fps, force: bool) -> int:
-    """Read ``poses_path``, export it (:func:`occlupose.io.export.export_poses`) and say what was written."""
-    import warnings
-
-    from .io.export import export_poses, read_poses
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        poses = read_poses(poses_path)
-    for warning in caught:
-        print(f"occlupose: {warning.message}", file=sys.stderr)
-    written = export_poses(poses, to, out, fps=fps, force=force)
-    print(f"{len(poses.frames)} frames, person(s) {list(poses.person_ids())}; "
-          f"{to.upper()} written to {', '.join(map(str, written))}")
-    return 0
-
-
-def _cmd_export(args) -> int:
-    from .io.export import check_format
-
-    return _export(args.poses, check_format(args.to), Path(args.out), args.fps, args.force)
-
-
-def _track_viewer(args, reader, box):
-    """``track --viz``: a rerun logger (a viewer spawned, or with ``--save`` an .rrd file), else None."""
-    if not (args.viz or args.save):
-        return None
-    from .viz.rerun_log import RerunLogger
-
-    return RerunLogger(reader.cameras, box, save=args.save, truth=reader.groundtruth())
-
-
-def _cmd_view(args) -> int:
-    from .config import load_config
-    from .viz.rerun_log import ViewOptions, view_sequence
-
-    from .viz import ViewerError
-
-    try:
-        options = ViewOptions(background_every=args.background_every)
-    except ValueError as exc:
-        raise ViewerError(f"--background-every: {exc}") from None
-    config = load_config(args.config) if args.config else None
-    n = view_sequence(args.sequence, args.poses, args.save, config, options, progress=not args.quiet)
-    print(f"{n} frames logged" + (f" to {args.save}" if args.save else " to the rerun viewer"))
-    return 0
-
-
-def _cmd_render_video(args) -> int:
-    from .viz import ViewerError
-    from .viz.video import VideoOptions, render_video
-
-    try:
-        options = VideoOptions(fps=args.fps)
-    except ValueError as exc:
-        raise ViewerError(f"--fps: {exc}") from None
-    n = render_video(args.sequence, args.poses, args.out, args.camera, args.truth, options)
-    print(f"{n} frames written to {args.out}")
+        return export(out, args.format, export_out, reader.info.fps, args.force)
     return 0
 
 
@@ -344,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
     info = sub.add_parser("info", help="describe a recording (native sequence folder or the paper's dataset layout)")
     info.add_argument("sequence")
-    _add_recording_options(info)
+    add_recording_options(info)
     info.set_defaults(func=_cmd_info)
     label = sub.add_parser("label", help="run stages 1-2 on a recording and write the tracked labels as CSV")
     label.add_argument("sequence")
@@ -356,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     label.set_defaults(func=_cmd_label)
     track = sub.add_parser("track", help="track the people of a recording or a live source (stages 1-3) and write poses as JSON lines")
     track.add_argument("sequence", nargs="?", help="a recording: sequence folder, the paper's layout or a ROS bag")
-    _add_recording_options(track)
+    add_recording_options(track)
     track.add_argument("--live", default=None, metavar="SOURCE", help="track a live source instead: realsense, "
                        "realsense:SERIAL or replay:RECORDING (played at its frame rate; frames are dropped when tracking lags)")
     track.add_argument("--queue", type=int, choices=(1, 2), default=2, help="with --live: frames waiting at most (default: 2)")
@@ -375,40 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--format", default=None, metavar="csv|bvh|c3d",
                        help="also export the poses (see `occlupose export`) next to --out, with the format's suffix")
     track.set_defaults(func=_cmd_track)
-    rec = sub.add_parser("record", help="save a live source (realsense, realsense:SERIAL, replay:RECORDING) as a "
-                                        "sequence folder, for replaying and evaluating later; Ctrl-C stops")
-    rec.add_argument("source", metavar="SOURCE")
-    rec.add_argument("out_dir", metavar="OUT_DIR", help="new or empty folder")
-    rec.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C or the source ends)")
-    rec.add_argument("--camera-pose", type=_camera_pose, default=None, metavar="X,Y,Z,YAW,PITCH,ROLL",
-                     help="realsense: the camera's world pose (default: fitted to the floor in the first frame)")
-    rec.set_defaults(func=_cmd_record)
-    export = sub.add_parser("export", help="convert poses.jsonl (from `occlupose track`) to CSV, BVH (one skeleton per "
-                                           "person, Y up, metres: e.g. Blender) or C3D (points in mm, needs occlupose[c3d])")
-    export.add_argument("poses", help="a poses.jsonl file")
-    export.add_argument("out", help="output file; BVH of several people: one file per person, OUT stem + _person{id}")
-    export.add_argument("--to", required=True, metavar="csv|bvh|c3d", help="the format")
-    export.add_argument("--fps", type=float, default=None, help="frame rate in Hz (default: from the timestamps)")
-    export.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    export.set_defaults(func=_cmd_export)
-    view = sub.add_parser("view", help="show a recording in the rerun 3D viewer: depth, stages 1-2 (grid, labels, masks), "
-                                       "the poses of a poses.jsonl and the ground truth (needs occlupose[viz])")
-    view.add_argument("sequence")
-    view.add_argument("--poses", default=None, help="a poses.jsonl (occlupose track --out) to draw; default: stages 1-2 only")
-    view.add_argument("--save", default=None, metavar="FILE.rrd", help="write a rerun recording instead of spawning the viewer")
-    view.add_argument("--config", default=None, help="a TOML configuration: its grid and labelling parameters")
-    view.add_argument("--background-every", type=int, default=10, metavar="N",
-                      help="log the static and hidden cells every N frames (default: 10; the moving cells: every frame)")
-    view.add_argument("--quiet", action="store_true")
-    view.set_defaults(func=_cmd_view)
-    video = sub.add_parser("render-video", help="write an MP4 or GIF of one camera's depth with the tracked skeletons drawn on it")
-    video.add_argument("sequence")
-    video.add_argument("--poses", required=True, help="a poses.jsonl (occlupose track --out)")
-    video.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif")
-    video.add_argument("--camera", default=None, help="camera name (default: the first)")
-    video.add_argument("--truth", action="store_true", help="also draw the ground truth (white)")
-    video.add_argument("--fps", type=float, default=None, help="frames per second of the video (default: the recording's)")
-    video.set_defaults(func=_cmd_render_video)
+    add_lab_commands(sub)
     config = sub.add_parser("config", help="print the configuration")
     config.add_argument("--defaults", action="store_true", help="every parameter with its default and a comment, as TOML")
     config.set_defaults(func=_cmd_config)

@@ -37,7 +37,8 @@ COMMENTS = {
     "occlusion": {"spheres_per_part": "spheres per body part (Fig. 6b)", "hidden_fraction": "a part is hidden above this fraction of unseen spheres",
                   "surface_offset": "sphere test point towards the camera, in radii", "widen": "diffusion factor for a part visible again"},
     "tracker": {"method": "ours, apf or ps", "n_particles": "particles (0 = the method's paper setting)",
-                "n_layers": "annealing layers (0 = the method's paper setting)", "min_person_cells": "smallest label taken for a person",
+                "n_layers": "annealing layers (0 = the method's paper setting)",
+                "survival": "annealing survival rate ESS/N per layer, APF and OURS (0 = the method's setting)", "min_person_cells": "smallest label taken for a person",
                 "reinit_after_frames": "frames paused before restarting from the label", "hold_still_people": "keep a tracked body's cells moving",
                 "occlusion_handling": "estimate only visible parts (default: for ours only)", "pose_prior": "weight of the rest-pose prior on limbs",
                 "heading_prior": "weight of the prior that a walking person faces where they walk",
@@ -46,6 +47,7 @@ COMMENTS = {
                 "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
                 "floor_z_m": "height of the floor in the world frame, m",
                 "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis",
+                "search_hidden_legs": "estimate hidden legs anyway: walking (unset: the default), always or never (the paper)",
                 "diffusion_scale": "factor on the motion model's per-DOF diffusion (tracker.DIFFUSION), all methods",
                 "reid_window_s": "a person whose label is lost keeps their ID and body this long (s; 0 = off)",
                 "reid_gate_m": "a new label this close to where a lost person was heading is taken for them, m"},
@@ -90,7 +92,7 @@ def config_from_dict(data: dict) -> TrackerConfig:
     built = {name: _build(objects[name], data.get(name, {}), name) for name in _SECTIONS}
     grid = _build(base.grid, {**data.get("grid", {}), "hmm": built["hmm"], "observation": built["observation"]}, "grid")
     tracker = dict(data.get("tracker", {}))
-    for key in ("n_particles", "n_layers", "body_height_m", "body_width_m"):
+    for key in ("n_particles", "n_layers", "survival", "body_height_m", "body_width_m"):
         if tracker.get(key) == 0:
             tracker[key] = None
     skip = ("grid", "labelling", "likelihood", "occlusion")
@@ -133,7 +135,7 @@ def defaults_toml() -> str:
         for key, comment in comments.items():
             value = getattr(objects[section], key)
             if value is None:
-                value = 0 if key in ("n_particles", "n_layers", "body_height_m", "body_width_m") else None
+                value = 0 if key in ("n_particles", "n_layers", "survival", "body_height_m", "body_width_m") else None
             text = f"# {key} = (unset)" if value is None else f"{key} = {_toml(value)}"
             lines.append(f"{text:<44} # {comment}")
     return "\n".join(lines) + "\n"

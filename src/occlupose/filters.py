@@ -24,7 +24,8 @@ Bandouch et al. 2008 (an annealed search inside each partition of PS), run over 
 Conventions:
 
 * Annealing (Deutscher): in each layer ``beta_m`` is set by bisection so that the survival rate
-  ``alpha_m = ESS / N`` of the weights equals ``survival`` (0.5); after resampling, the next
+  ``alpha_m = ESS / N`` of the weights equals ``survival`` (Deutscher's 0.5 for APF, 0.3 for
+  Combined, see :data:`PRESETS`); after resampling, the next
   layer's diffusion covariance is scaled by ``alpha_m`` (standard deviation by ``sqrt(alpha_m)``),
   restarting from ``P`` (times ``widen``) at every stage.
 * Resampling is systematic, with one uniform draw from ``rng`` per layer.
@@ -215,17 +216,23 @@ class Combined:
 
 
 Settings = APF | PS | Combined
-PRESETS: Mapping[str, Settings] = MappingProxyType({"ours": Combined(200, 5), "apf": APF(200, 10), "ps": PS(2000)})
+#: The paper's settings (IV). The survival rate is not in the paper: APF keeps Deutscher's 0.5; OURS
+#: uses 0.3, chosen as the paper chose its particle counts, on the no-occlusion sequence
+#: (docs/decisions.md, "Annealing survival rate").
+PRESETS: Mapping[str, Settings] = MappingProxyType({"ours": Combined(200, 5, 0.3), "apf": APF(200, 10, 0.5), "ps": PS(2000)})
 
 
-def make_filter(name: str, n_particles: int | None = None, n_layers: int | None = None) -> Settings:
-    """The preset ``name`` ("ours", "apf", "ps") with ``n_particles`` / ``n_layers`` overridden when given."""
+def make_filter(name: str, n_particles: int | None = None, n_layers: int | None = None,
+                survival: float | None = None) -> Settings:
+    """The preset ``name`` ("ours", "apf", "ps") with ``n_particles`` / ``n_layers`` / ``survival`` overridden when given."""
     if name not in PRESETS:
         raise ValueError(f"Expected a filter name among {sorted(PRESETS)}, got {name!r}")
     settings = PRESETS[name]
     if n_layers is not None and not hasattr(settings, "n_layers"):
         raise ValueError(f"Expected no n_layers for {name!r} (one pass per partition), got n_layers={n_layers!r}")
-    changes = {k: v for k, v in (("n_particles", n_particles), ("n_layers", n_layers)) if v is not None}
+    if survival is not None and not hasattr(settings, "survival"):
+        raise ValueError(f"Expected no survival for {name!r} (no annealing: beta = 1), got survival={survival!r}")
+    changes = {k: v for k, v in (("n_particles", n_particles), ("n_layers", n_layers), ("survival", survival)) if v is not None}
     return replace(settings, **changes)
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import (SHOULDER_BREADTH_FRACTION, N_DOF, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
+from .body import (SHOULDER_BREADTH_FRACTION, N_DOF, N_PARTS, PART_DOFS, PART_NAMES, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
                    neutral_pose, part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import STATIC, GridBox, GridConfig
@@ -53,6 +53,7 @@ class TrackerConfig:
     method: str = "ours"
     n_particles: int | None = None
     n_layers: int | None = None
+    survival: float | None = None  # annealing survival rate ESS/N per layer (APF and OURS); None: the method's preset
     min_person_cells: int = 150  # labels smaller than this are not taken for people
     reinit_after_frames: int = 10  # a paused person is started again from its label after this many frames
     hold_still_people: bool = True
@@ -64,6 +65,7 @@ class TrackerConfig:
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
+    search_hidden_legs: str | None = None  # estimate hidden legs anyway: "walking" (None: the default), "always" or "never" (the paper)
     diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
     reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
     reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
@@ -83,15 +85,25 @@ class TrackerConfig:
             raise ValueError(f"Expected body_width_m (shoulder breadth) between 0.2 and 0.8 metres or None, got {self.body_width_m!r}")
         if not self.diffusion_scale > 0:
             raise ValueError(f"Expected diffusion_scale > 0 (a factor on the diffusion), got {self.diffusion_scale!r}")
+        if self.survival is not None and (isinstance(self.survival, bool) or not isinstance(self.survival, (int, float))
+                                          or not 0 < self.survival < 1):
+            raise ValueError(f"Expected survival in (0, 1) (the annealing's ESS / N per layer) or None, got {self.survival!r}")
+        if self.search_hidden_legs not in (None, "walking", "always", "never"):
+            raise ValueError(f"Expected search_hidden_legs 'walking', 'always' or 'never', got {self.search_hidden_legs!r}")
         if self.method not in ("ours", "apf", "ps"):
             raise ValueError(f"Expected 'method' to be ours, apf or ps, got {self.method!r}")
+
+    @property
+    def hidden_legs_search(self) -> str:
+        """``search_hidden_legs`` with None resolved to its default, "walking"."""
+        return self.search_hidden_legs or "walking"
 
     @property
     def handles_occlusion(self) -> bool:
         return self.method == "ours" if self.occlusion_handling is None else bool(self.occlusion_handling)
 
     def filter_settings(self):
-        return make_filter(self.method, self.n_particles, self.n_layers)
+        return make_filter(self.method, self.n_particles, self.n_layers, self.survival)
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,6 +159,8 @@ def _moved_parts(dofs) -> np.ndarray:
 
 
 _TORSO_DOFS = set(PARTITION_DOFS["torso"])
+#: The thighs and shins (PART_NAMES indices).
+LEG_PARTS = tuple(PART_NAMES.index(name) for name in ("left_thigh", "left_shin", "right_thigh", "right_shin"))
 
 
 class _Scorer:
@@ -298,16 +312,17 @@ class PersonTracker:
                                                  None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras])
             eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
             to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))
-            log_weight = _Scorer(likelihood, self.shape, state.visible, self.config.pose_prior, self.heading,
+            searched = self._searched_parts(state.visible)
+            log_weight = _Scorer(likelihood, self.shape, searched, self.config.pose_prior, self.heading,
                                  self.config.heading_prior, to_cameras, self.config.facing_prior)
-            active = np.array(sorted(d for p in np.flatnonzero(state.visible) for d in PART_DOFS[p]))
+            active = np.array(sorted(d for p in np.flatnonzero(searched) for d in PART_DOFS[p]))
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
                 widen[list(PART_DOFS[part])] = self.config.occlusion.widen
             estimate = self.filter.step(log_weight, rng, active=active, widen=widen)
             self.pose = np.array(estimate.mean)
             if self.config.hidden_legs_on_floor:
-                self._rest_hidden_legs(state.visible)
+                self._rest_hidden_legs(searched)
             self.confidence = likelihood.agreement(forward_kinematics(self.pose[None], self.shape).segments[0],
                                                    self.shape.radii(), state.visible)
             # our addition: the body faces away from where the label walks (front and back look
@@ -321,6 +336,17 @@ class PersonTracker:
         body = forward_kinematics(self.pose[None], self.shape)
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
+
+    def _searched_parts(self, visible: np.ndarray) -> np.ndarray:
+        """The parts the filter estimates: the visible ones (III-D), and, our addition, hidden legs
+        while the person walks (``search_hidden_legs``, default "walking"): the stride is not a
+        standing leg, and what the couch leaves of the legs, scored with the occlusion-aware pixels,
+        places them better than the floor rule does. A person standing or sitting keeps the rule."""
+        mode = self.config.hidden_legs_search
+        searched = np.asarray(visible, dtype=bool).copy()
+        if mode == "always" or (mode == "walking" and self.heading is not None):
+            searched[list(LEG_PARTS)] = True
+        return searched
 
     def _rest_hidden_legs(self, visible) -> None:
         """Our addition: a hidden leg is not estimated (III-D), and its last visible configuration
@@ -368,7 +394,7 @@ class Tracker:
         estimates, soft_ok = [], None
         for label in labels.labels:
             history = self._centres.setdefault(label.id, [])
-            history.append(self._observe(label, grid.cameras))
+            history.append(self._observe(label, grid.cameras, timestamp_s))
             del history[:-HISTORY_FRAMES]
             if label.id not in self.people and not self._formed(history):
                 continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
@@ -408,8 +434,7 @@ class Tracker:
     def _as_lost(self, person: "PersonTracker", history) -> "_Lost":
         """Where a person was last seen, how fast their label walked (over its last person-sized frames), their body."""
         rows = [row for row in history if row[4] >= self.config.min_person_cells][-HEADING_FRAMES:]
-        velocity = (rows[-1][:2] - rows[0][:2]) / (len(rows) - 1) * self.fps if len(rows) >= 2 else np.zeros(2)
-        return _Lost(person.id, person.centre[:2].copy(), velocity, person.last_seen_s, person.shape)
+        return _Lost(person.id, person.centre[:2].copy(), self._velocity(rows), person.last_seen_s, person.shape)
 
     def _reidentify(self, label: Label, present: set, timestamp_s: float) -> "_Lost | None":
         """Two people crossing: the one behind is hidden, their label is lost, and a new label forms
@@ -445,14 +470,24 @@ class Tracker:
         return (state != 0) & (state != STATIC + 1)
 
     @staticmethod
-    def _observe(label: Label, cameras) -> np.ndarray:
-        """What the first frames tell of a label: (x, y) centre, top height, width across the cameras' view, cells."""
+    def _observe(label: Label, cameras, timestamp_s: float) -> np.ndarray:
+        """What the first frames tell of a label: (x, y) centre, top height, width across the cameras' view,
+        cells, and the frame's timestamp."""
         eye = np.mean([c.T_world_camera[:2, 3] for c in cameras], axis=0)
         view = label.centre_m[:2] - eye
         view /= max(np.linalg.norm(view), 1e-9)
         extent = label.bbox_max_m[:2] - label.bbox_min_m[:2]
         across = abs(extent[0] * view[1]) + abs(extent[1] * view[0])  # the box's extent across the line of sight
-        return np.array([label.centre_m[0], label.centre_m[1], label.bbox_max_m[2], across, label.n_cells])
+        return np.array([label.centre_m[0], label.centre_m[1], label.bbox_max_m[2], across, label.n_cells, timestamp_s])
+
+    def _velocity(self, rows) -> np.ndarray:
+        """(x, y) m/s of the label's centre from the first of ``rows`` (:meth:`_observe`) to the last: over
+        their timestamps, so frames a live source dropped count as the time they took; over the frame
+        count at ``fps`` when the timestamps do not increase (a caller that gives none)."""
+        if len(rows) < 2:
+            return np.zeros(2)
+        moved, elapsed = rows[-1][:2] - rows[0][:2], rows[-1][5] - rows[0][5]
+        return moved / elapsed if elapsed > 0 else moved / (len(rows) - 1) * self.fps
 
     def _formed(self, history) -> bool:
         """A label is taken for a person once it has held at least ``min_person_cells`` cells for
@@ -493,7 +528,7 @@ class Tracker:
             return None
         rows = rows[-HEADING_FRAMES:]
         step = (rows[-1][:2] - rows[0][:2]) / (len(rows) - 1)
-        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) * self.fps > 0.3 else None
+        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(self._velocity(rows)) > 0.3 else None
 
     def run(self, frames):
         for frame in frames:

@@ -72,10 +72,14 @@ class EvalJob:
         return f"{self.sequence}__{self.method}__run{self.run}"
 
     def params(self) -> dict:
-        """What the result depends on, as JSON-compatible values (compared on resume)."""
+        """What the result depends on, as JSON-compatible values (compared on resume): the configuration
+        as given, and ``resolved``, what its unset keys stood for when the job ran (the filter's
+        settings, whether hidden legs are searched), so a changed preset is a changed parameter."""
         config = json.loads(json.dumps(dataclasses.asdict(self.config), default=str))
         return {"format": RESULT_FORMAT, "sequence": self.sequence, "fingerprint": sequence_fingerprint(self.sequence_dir),
-                "method": self.method, "run": self.run, "seed": self.seed, "config": config}
+                "method": self.method, "run": self.run, "seed": self.seed, "config": config,
+                "resolved": _resolved(self.config.filter_settings(), self.config.handles_occlusion,
+                                      self.config.hidden_legs_search)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,8 +154,10 @@ def build_jobs(sequences, methods, runs: int, config: TrackerConfig = TrackerCon
 
 
 def _method_config(config: TrackerConfig, method: str) -> TrackerConfig:
-    """``config`` for ``method``; PS has no annealing layers, so ``n_layers`` is dropped for it."""
-    config = dataclasses.replace(config, method=method, n_layers=None if method == "ps" else config.n_layers)
+    """``config`` for ``method``; PS has no annealing, so ``n_layers`` and ``survival`` are dropped for it."""
+    ps = method == "ps"
+    config = dataclasses.replace(config, method=method, n_layers=None if ps else config.n_layers,
+                                 survival=None if ps else config.survival)
     try:
         config.filter_settings()
     except ValueError as exc:
@@ -297,6 +303,38 @@ def read_result(path) -> RunResult:
         raise EvaluationError(f"{path}: not a readable evaluation result ({exc})") from None
 
 
+def _resolved(settings, handles_occlusion: bool, legs: str) -> dict:
+    """What a job's unset keys stood for: its filter's settings, and (for a method that drops hidden
+    parts) whether hidden legs are searched."""
+    return {"filter": {"kind": type(settings).__name__, **dataclasses.asdict(settings)},
+            "search_hidden_legs": legs if handles_occlusion else None}
+
+
+def _legacy_resolved(params: dict) -> dict:
+    """``resolved`` for a result stored before params recorded it (occlupose before the survival
+    rate and the leg search were configurable): the presets then (every annealed filter at
+    Deutscher's 0.5) and no leg search, with the stored configuration's overrides."""
+    from ..filters import APF, PS, Combined
+
+    config, method = params.get("config", {}), params.get("method")
+    presets = {"ours": Combined(200, 5, 0.5), "apf": APF(200, 10, 0.5), "ps": PS(2000)}
+    if method not in presets:
+        return {}
+    overrides = {k: config[k] for k in ("n_particles", "n_layers", "survival")
+                 if config.get(k) is not None and hasattr(presets[method], k)}
+    handles = method == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
+    return _resolved(dataclasses.replace(presets[method], **overrides), handles, "never")
+
+
+def _comparable(params: dict) -> dict:
+    """``params`` as compared on resume: the configuration's unset (None) keys dropped, so a result
+    stored before such a key existed still matches while the key stays unset; what unset keys
+    stood for is compared in ``resolved`` (filled in by :func:`_legacy_resolved` for older results)."""
+    config = {k: v for k, v in params.get("config", {}).items() if v is not None}
+    resolved = params["resolved"] if "resolved" in params else _legacy_resolved(params)
+    return {**params, "config": config, "resolved": resolved}
+
+
 def _up_to_date(path: Path, params: dict) -> bool:
     if not path.exists():
         return False
@@ -305,7 +343,7 @@ def _up_to_date(path: Path, params: dict) -> bool:
     except EvaluationError as exc:
         log.warning("recomputing %s: %s", path.name, exc)
         return False
-    if stored != json.loads(json.dumps(params, sort_keys=True)):
+    if _comparable(stored) != _comparable(json.loads(json.dumps(params, sort_keys=True))):
         log.info("recomputing %s: its parameters differ from this evaluation's", path.name)
         return False
     return True

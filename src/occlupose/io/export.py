@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..body import N_PARTS
 from ..errors import OcclusionPoseError
 from ..joints import JOINT_NAMES, N_JOINTS
 
@@ -52,7 +53,10 @@ class IncompleteLineWarning(UserWarning):
 @dataclass(frozen=True, eq=False)
 class PersonPose:
     """One person in one frame of ``poses.jsonl``: ``joints_m (15, 3)`` world metres (z up),
-    ``joints_visible (15,)`` bool, ``pose (25,)`` (:data:`occlupose.body.DOF_NAMES`), confidence, paused."""
+    ``joints_visible (15,)`` bool, ``pose (25,)`` (:data:`occlupose.body.DOF_NAMES`), confidence, paused,
+    and, when the line holds them (``occlupose track`` writes them), ``parts_visible (10,)`` bool and the
+    fitted body's parts ``segments_m (10, 2, 3)`` (world metres) and ``radii_m (10, 2)``; else None.
+    The one reader of the file: exports and viewers both use it."""
 
     id: int
     joints_m: np.ndarray
@@ -60,6 +64,16 @@ class PersonPose:
     pose: np.ndarray
     confidence: float
     paused: bool
+    parts_visible: np.ndarray | None = None
+    segments_m: np.ndarray | None = None
+    radii_m: np.ndarray | None = None
+
+    @classmethod
+    def from_estimate(cls, person) -> "PersonPose":
+        """From a :class:`~occlupose.tracker.PersonEstimate` (what the line of that estimate reads back as)."""
+        return cls(int(person.id), np.asarray(person.joints_m, dtype=float), np.asarray(person.joints_visible, dtype=bool),
+                   np.asarray(person.pose, dtype=float), float(person.confidence), bool(person.paused),
+                   np.asarray(person.parts_visible, dtype=bool), person.segments_m, person.radii_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,9 +169,13 @@ def _person(data) -> PersonPose:
     paused = data.get("paused", False)
     if not isinstance(paused, bool):
         raise ValueError(f"expected 'paused' true or false, got {paused!r}")
+    parts_visible = _array(data, "parts_visible", (N_PARTS,)) != 0 if "parts_visible" in data else None
+    segments = radii = None
+    if "segments" in data and "radii" in data:
+        segments, radii = _array(data, "segments", (N_PARTS, 2, 3)), _array(data, "radii", (N_PARTS, 2))
     return PersonPose(int(_number(data, "id", int)), _array(data, "joints", (N_JOINTS, 3)),
                       _array(data, "joints_visible", (N_JOINTS,)) != 0, _array(data, "pose", (_N_DOF,)),
-                      float(_number(data, "confidence")), paused)
+                      float(_number(data, "confidence")), paused, parts_visible, segments, radii)
 
 
 def _frame(text: str) -> PoseFrame:

@@ -165,8 +165,9 @@ class RerunLogger:
             self.rec.log(f"{path}/name", self.rr.Points3D([person.joints_m[0] + (0.0, 0.0, 0.25)], radii=0.001, colors=[colour],
                                                          labels=[f"person {person.id}"], show_labels=True))
             if person.segments_m is not None and person.radii_m is not None:
-                self._log_parts(f"{path}/parts", person, person.parts_visible, colour)
-                self._log_parts(f"{path}/hidden_parts", person, ~person.parts_visible, HIDDEN_PART_RGBA)
+                seen = np.ones(len(person.radii_m), bool) if person.parts_visible is None else person.parts_visible
+                self._log_parts(f"{path}/parts", person, seen, colour)
+                self._log_parts(f"{path}/hidden_parts", person, ~seen, HIDDEN_PART_RGBA)
 
     def _log_skeleton(self, path: str, joints_m: np.ndarray, visible: np.ndarray, colour) -> None:
         rr = self.rr
