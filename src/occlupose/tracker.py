@@ -2,9 +2,9 @@
 
 Per frame (paper III): update the occupancy grid (III-A), label and track the moving cells (III-B),
 then for each person: move the last pose to the label's new centre of mass, test which parts are
-visible through the grid (III-D), run the particle filter over the visible tree (III-C), estimate,
-and keep the cells the body explains "moving" so a person who keeps still is not absorbed into the
-background.
+visible through the grid (III-D), run the particle filter over the visible tree (III-C; our
+addition: with the hidden legs of a person who walks), estimate, and keep the cells the body
+explains "moving" so a person who keeps still is not absorbed into the background.
 """
 
 from __future__ import annotations
