@@ -202,7 +202,8 @@ class PS:
 
 @dataclass(frozen=True)
 class Combined:
-    """The paper's filter ("OURS", after Bandouch et al. 2008): an annealed search in each partition (IV: 200, 5)."""
+    """The paper's filter ("OURS", after Bandouch et al. 2008): an annealed search in each partition (IV: 200, 5).
+    ``survival`` defaults to Deutscher's 0.5 here; the "ours" preset of :data:`PRESETS` uses 0.3."""
 
     n_particles: int = 200
     n_layers: int = 5
