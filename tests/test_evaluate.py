@@ -331,7 +331,7 @@ def test_a_result_stored_before_a_key_that_is_unset_existed_is_still_up_to_date(
         arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
         copy = write_result(tmp_path / path.name, old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
                                                         "skipped_frames": result.skipped_frames})
-        # APF's preset is what it was (Deutscher's 0.5): still up to date; OURS' changed (0.3, legs searched): stale
+        # APF's preset is what it was (Deutscher's 0.5): still up to date; OURS' changed (0.3): stale
         assert _up_to_date(copy, result.params) == (method == "apf")
 
 

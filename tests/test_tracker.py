@@ -202,7 +202,7 @@ def test_the_diffusion_scale_scales_the_motion_model_and_the_start_spread():
     assert not np.allclose(poses[1.0][-1], poses[0.5][-1])
 
 
-def test_hidden_legs_are_searched_while_the_person_walks_unless_configured_otherwise():
+def test_hidden_legs_are_searched_while_the_person_walks_when_configured():
     visible = np.ones(N_PARTS, bool)
     visible[[7, 9]] = False  # both shins hidden (behind a couch)
     visible[3] = False  # and the left forearm
@@ -212,12 +212,12 @@ def test_hidden_legs_are_searched_while_the_person_walks_unless_configured_other
     def searched(mode, heading):
         return PersonTracker._searched_parts(SimpleNamespace(config=TrackerConfig(search_hidden_legs=mode), heading=heading), visible)
 
-    for mode in (None, "walking"):
-        assert searched(mode, 0.5)[legs].all() and not searched(mode, 0.5)[3]  # walking: the legs, never the arm
-        assert searched(mode, None).tolist() == visible.tolist()  # standing: the paper's visible parts only
+    assert searched("walking", 0.5)[legs].all() and not searched("walking", 0.5)[3]  # walking: the legs, never the arm
+    assert searched("walking", None).tolist() == visible.tolist()  # standing: the paper's visible parts only
     assert searched("always", None)[legs].all() and not searched("always", None)[3]
-    assert searched("never", 0.5).tolist() == visible.tolist()
-    assert TrackerConfig().hidden_legs_search == "walking"
+    for mode in (None, "never"):  # the default: the paper's
+        assert searched(mode, 0.5).tolist() == visible.tolist()
+    assert TrackerConfig().hidden_legs_search == "never"
     with pytest.raises(ValueError, match="search_hidden_legs 'walking', 'always' or 'never', got 'sometimes'"):
         TrackerConfig(search_hidden_legs="sometimes")
 

@@ -2,8 +2,7 @@
 
 Per frame (paper III): update the occupancy grid (III-A), label and track the moving cells (III-B),
 then for each person: move the last pose to the label's new centre of mass, test which parts are
-visible through the grid (III-D), run the particle filter over the visible tree (III-C; our
-addition: with the hidden legs of a person who walks), estimate, and keep the cells the body
+visible through the grid (III-D), run the particle filter over the visible tree (III-C), estimate, and keep the cells the body
 explains "moving" so a person who keeps still is not absorbed into the background.
 """
 
@@ -65,7 +64,7 @@ class TrackerConfig:
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
-    search_hidden_legs: str | None = None  # estimate hidden legs anyway: "walking" (None: the default), "always" or "never" (the paper)
+    search_hidden_legs: str | None = None  # estimate hidden legs anyway: "walking", "always" or "never" (None: the default, the paper)
     diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
     reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
     reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
@@ -95,8 +94,8 @@ class TrackerConfig:
 
     @property
     def hidden_legs_search(self) -> str:
-        """``search_hidden_legs`` with None resolved to its default, "walking"."""
-        return self.search_hidden_legs or "walking"
+        """``search_hidden_legs`` with None resolved to its default, "never" (the paper's dropping)."""
+        return self.search_hidden_legs or "never"
 
     @property
     def handles_occlusion(self) -> bool:
@@ -338,10 +337,10 @@ class PersonTracker:
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
 
     def _searched_parts(self, visible: np.ndarray) -> np.ndarray:
-        """The parts the filter estimates: the visible ones (III-D), and, our addition, hidden legs
-        while the person walks (``search_hidden_legs``, default "walking"): the stride is not a
-        standing leg, and what the couch leaves of the legs, scored with the occlusion-aware pixels,
-        places them better than the floor rule does. A person standing or sitting keeps the rule."""
+        """The parts the filter estimates: the visible ones (III-D), and, our option (``search_hidden_legs``,
+        off by default), hidden legs while the person walks ("walking") or always ("always"): a
+        stride is not a standing leg, and what the couch leaves of the legs, scored with the
+        occlusion-aware pixels, can place them better than the floor rule does."""
         mode = self.config.hidden_legs_search
         searched = np.asarray(visible, dtype=bool).copy()
         if mode == "always" or (mode == "walking" and self.heading is not None):
