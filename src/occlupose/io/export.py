@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body import N_PARTS
+from ..body import N_DOF, N_PARTS
 from ..errors import OcclusionPoseError
 from ..joints import JOINT_NAMES, N_JOINTS
 
@@ -39,7 +39,6 @@ __all__ = ["FORMATS", "ExportError", "IncompleteLineWarning", "PersonPose", "Pos
 #: The formats and their file suffixes.
 FORMATS: dict[str, str] = {"csv": ".csv", "bvh": ".bvh", "c3d": ".c3d"}
 CSV_HEADER = ("frame", "timestamp_s", "person", "joint", "x_m", "y_m", "z_m", "visible", "confidence", "paused")
-_N_DOF = 25
 
 
 class ExportError(OcclusionPoseError, ValueError):
@@ -131,7 +130,7 @@ class Poses:
         numbers = self.frame_numbers()
         n = len(numbers)
         present, paused = np.zeros(n, bool), np.zeros(n, bool)
-        joints, pose = np.full((n, N_JOINTS, 3), np.nan), np.full((n, _N_DOF), np.nan)
+        joints, pose = np.full((n, N_JOINTS, 3), np.nan), np.full((n, N_DOF), np.nan)
         for frame in self.frames:
             for person in frame.people:
                 if person.id == person_id:
@@ -174,7 +173,7 @@ def _person(data) -> PersonPose:
     if "segments" in data and "radii" in data:
         segments, radii = _array(data, "segments", (N_PARTS, 2, 3)), _array(data, "radii", (N_PARTS, 2))
     return PersonPose(int(_number(data, "id", int)), _array(data, "joints", (N_JOINTS, 3)),
-                      _array(data, "joints_visible", (N_JOINTS,)) != 0, _array(data, "pose", (_N_DOF,)),
+                      _array(data, "joints_visible", (N_JOINTS,)) != 0, _array(data, "pose", (N_DOF,)),
                       float(_number(data, "confidence")), paused, parts_visible, segments, radii)
 
 
