@@ -78,6 +78,49 @@ def connected_components(moving, connectivity=26, min_cells=1):
     return labels
 
 
+def connected_components_stacked(moving, gap_cells, connectivity=26, min_cells=1):
+    """The reference labelling with stacked components joined: per pair of scipy components, their
+    cell bounding boxes by argwhere, (x, y) overlap >= half the smaller footprint and at most
+    ``gap_cells`` between their height ranges; joined pairs relabelled until none is left, then
+    the small ones removed."""
+    rank = {6: 1, 18: 2, 26: 3}[connectivity]
+    labels, n = ndimage.label(moving, structure=ndimage.generate_binary_structure(3, rank))
+    boxes = {}
+    for i in range(1, n + 1):
+        cells = np.argwhere(labels == i)
+        boxes[i] = (cells.min(0), cells.max(0) + 1)
+    joined = []
+    for i in range(1, n + 1):
+        for j in range(i + 1, n + 1):
+            (lo_i, hi_i), (lo_j, hi_j) = boxes[i], boxes[j]
+            dx = max(0, min(hi_i[0], hi_j[0]) - max(lo_i[0], lo_j[0]))
+            dy = max(0, min(hi_i[1], hi_j[1]) - max(lo_i[1], lo_j[1]))
+            smaller = min((hi_i[0] - lo_i[0]) * (hi_i[1] - lo_i[1]), (hi_j[0] - lo_j[0]) * (hi_j[1] - lo_j[1]))
+            gap = max(lo_i[2], lo_j[2]) - min(hi_i[2], hi_j[2])
+            if 2 * dx * dy >= smaller and gap <= gap_cells:
+                joined.append((i, j))
+    return _relabel_joined(labels, n, joined, min_cells)
+
+
+def _relabel_joined(labels, n, joined, min_cells):
+    """Give each group of joined components the smallest label of the group, by repeated sweeps."""
+    group = list(range(n + 1))
+    changed = True
+    while changed:
+        changed = False
+        for i, j in joined:
+            low = min(group[i], group[j])
+            if group[i] != low or group[j] != low:
+                group[i] = group[j] = low
+                changed = True
+    out = np.zeros_like(labels)
+    for i in range(1, n + 1):
+        out[labels == i] = group[i]
+    sizes = np.bincount(out.ravel(), minlength=n + 1)
+    out[sizes[out] < min_cells] = 0
+    return out
+
+
 def label_image(camera, depth, box, volume, offset):
     """Per-pixel loop: back-project each pixel, look its cell up in the label volume."""
     out = np.zeros(camera.shape, dtype=np.int32)

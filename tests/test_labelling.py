@@ -52,7 +52,7 @@ def test_two_separated_blobs_get_two_labels_with_centres_and_boxes():
 def test_components_match_scipy_twin_on_random_volumes(seed, connectivity):
     rng = np.random.default_rng(seed)
     moving = rng.random((17, 13, 11)) < 0.3
-    params = LabellingParams(connectivity=connectivity, min_cells=4)
+    params = LabellingParams(connectivity=connectivity, min_cells=4, stack_gap_m=0.0)
     offset = (2, 3, 1)
     volume, comps = find_components(moving, GridBox((0, 0, 0), (2, 2, 2), 0.05), offset, params)
     reference = naive.connected_components(moving, connectivity, min_cells=4)
@@ -64,6 +64,58 @@ def test_components_match_scipy_twin_on_random_volumes(seed, connectivity):
         cells = np.argwhere(volume == comp.index)
         np.testing.assert_allclose(comp.centre_m, (cells.mean(0) + offset + 0.5) * 0.05)
         assert comp.n_cells == len(cells) >= 4
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("gap_m", [0.05, 0.3])
+def test_stacked_components_match_their_twin_on_random_volumes(seed, gap_m):
+    rng = np.random.default_rng(seed)
+    moving = rng.random((19, 15, 23)) < 0.12
+    params = LabellingParams(min_cells=3, stack_gap_m=gap_m)
+    volume, comps = find_components(moving, GridBox((0, 0, 0), (2, 2, 2), 0.05), (0, 0, 0), params)
+    reference = naive.connected_components_stacked(moving, round(gap_m / 0.05), min_cells=3)
+    assert ((volume > 0) == (reference > 0)).all()
+    pairs = set(zip(volume[volume > 0].tolist(), reference[reference > 0].tolist()))
+    assert len(pairs) == len(comps) == len(set(reference[reference > 0].tolist()))
+    plain = naive.connected_components(moving, min_cells=1)
+    assert len(comps) < len(set(plain[plain > 0].tolist()))  # something was joined
+
+
+def _person_cut_in_two(gap_cells):
+    """A 'body' block and a 'head' block above it, ``gap_cells`` empty layers between them."""
+    moving = np.zeros(BOX.shape, dtype=bool)
+    moving[10:16, 10:14, 0:8] = True  # 30 x 20 x 40 cm
+    moving[11:14, 11:13, 8 + gap_cells:12 + gap_cells] = True  # 15 x 10 x 20 cm
+    return moving
+
+
+def test_a_person_cut_in_two_by_a_static_layer_is_one_label():
+    volume, comps = find_components(_person_cut_in_two(3), BOX, params=LabellingParams(min_cells=5))
+    assert len(comps) == 1 and comps[0].n_cells == 6 * 4 * 8 + 3 * 2 * 4
+    np.testing.assert_allclose(comps[0].bbox_max_m[2], (11 + 4) * 0.05)
+    assert set(np.unique(volume)) == {0, 1}
+    # the paper's labelling (off), and a gap wider than stack_gap_m: two labels
+    assert len(find_components(_person_cut_in_two(3), BOX, params=LabellingParams(min_cells=5, stack_gap_m=0))[1]) == 2
+    assert len(find_components(_person_cut_in_two(7), BOX, params=LabellingParams(min_cells=5))[1]) == 2
+    # a small piece above a person is joined before the small components are dropped
+    moving = _person_cut_in_two(2)
+    moving[11:14, 11:13, 10:14] = False
+    moving[12, 12, 10:13] = True  # 3 cells
+    assert [c.n_cells for c in find_components(moving, BOX, params=LabellingParams(min_cells=5))[1]] == [6 * 4 * 8 + 3]
+
+
+def test_side_by_side_components_stay_apart():
+    moving = np.zeros(BOX.shape, dtype=bool)
+    moving[10:16, 10:14, 0:8] = True
+    moving[18:24, 10:14, 0:8] = True  # beside it, 10 cm apart: footprints do not overlap
+    moving[10:16, 16:20, 9:12] = True  # 10 cm off in y and above: footprints do not overlap either
+    assert len(find_components(moving, BOX, params=LabellingParams(min_cells=5))[1]) == 3
+
+
+def test_stack_gap_is_validated():
+    for bad in (-0.1, 2.5, True, "0.3"):
+        with pytest.raises(ValueError, match="stack_gap_m"):
+            LabellingParams(stack_gap_m=bad)
 
 
 def test_small_components_are_dropped():

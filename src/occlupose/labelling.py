@@ -39,6 +39,10 @@ class LabellingParams:
     min_cells: int = 20
     match_distance_m: float = 0.5
     max_missed_frames: int = 15
+    #: Components stacked one above the other (vertical gap at most this, footprints overlapping by at
+    #: least half of the smaller one's) are one label: a person cut in two by cells that cannot be
+    #: moving (see docs/decisions.md, "Stacked components are one label"). 0 turns it off (the paper).
+    stack_gap_m: float = 0.3
 
     def __post_init__(self):
         if self.connectivity not in _STRUCTURES:
@@ -49,6 +53,8 @@ class LabellingParams:
             raise ValueError(f"Expected match_distance_m > 0 (metres), got {self.match_distance_m!r}")
         if not isinstance(self.max_missed_frames, int) or self.max_missed_frames < 0:
             raise ValueError(f"Expected max_missed_frames an integer >= 0, got {self.max_missed_frames!r}")
+        if isinstance(self.stack_gap_m, bool) or not isinstance(self.stack_gap_m, (int, float)) or not 0 <= self.stack_gap_m <= 2:
+            raise ValueError(f"Expected stack_gap_m between 0 and 2 metres (0: off), got {self.stack_gap_m!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +109,8 @@ def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: 
     volume, n = ndimage.label(moving, structure=structure)
     if n == 0:
         return volume.astype(np.int32), []
+    if params.stack_gap_m > 0 and n > 1:
+        volume, n = _merge_stacked(volume, n, int(np.floor(params.stack_gap_m / box.resolution_m + 1e-9)))
     flat = volume.ravel()
     sizes = np.bincount(flat, minlength=n + 1)
     keep = sizes >= params.min_cells
@@ -125,6 +133,38 @@ def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: 
         high = np.array([s.stop for s in slices]) + offset
         components.append(Component(i + 1, int(counts[i]), centres[i], origin + low * res, origin + high * res))
     return volume, components
+
+
+def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> tuple[np.ndarray, int]:
+    """Join components that lie one above the other: their (x, y) bounding boxes overlapping by at
+    least half the area of the smaller, and at most ``gap_cells`` empty cells between their height
+    ranges (overlapping ranges count as no gap). Returns the renumbered volume (1..m) and m."""
+    boxes = ndimage.find_objects(volume, max_label=n)
+    lo = np.array([[s.start for s in b] for b in boxes])
+    hi = np.array([[s.stop for s in b] for b in boxes])
+    overlap = np.prod(np.clip(np.minimum(hi[:, None, :2], hi[None, :, :2]) - np.maximum(lo[:, None, :2], lo[None, :, :2]),
+                              0, None), axis=2)
+    area = np.prod(hi[:, :2] - lo[:, :2], axis=1)
+    gap = np.maximum(lo[:, None, 2], lo[None, :, 2]) - np.minimum(hi[:, None, 2], hi[None, :, 2])  # < 0: overlapping
+    stacked = (gap <= gap_cells) & (2 * overlap >= np.minimum(area[:, None], area[None, :]))
+    np.fill_diagonal(stacked, False)
+    if not stacked.any():
+        return volume, n
+    parent = np.arange(n + 1)
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(stacked)):
+        a, b = root(i + 1), root(j + 1)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    roots = np.array([root(i) for i in range(n + 1)])
+    _, renumbered = np.unique(roots, return_inverse=True)  # roots[0] = 0 stays 0
+    return renumbered.astype(volume.dtype)[volume], int(renumbered.max())
 
 
 @dataclass
