@@ -221,3 +221,66 @@ def test_hidden_legs_are_searched_while_the_person_walks_when_configured():
     with pytest.raises(ValueError, match="search_hidden_legs 'walking', 'always' or 'never', got 'sometimes'"):
         TrackerConfig(search_hidden_legs="sometimes")
 
+
+
+def test_a_scaled_body_keeps_its_build_and_from_dimensions_is_its_standing_height():
+    for height in (1.3, 1.75, 2.0):
+        assert BodyShape.from_dimensions(height).standing_height_m == pytest.approx(height, rel=2e-3)
+    small, tall = BodyShape.from_dimensions(1.3, 0.4), BodyShape.from_dimensions(1.8, 0.4 * 1.8 / 1.3)
+    grown = small.scaled(1.8 / 1.3)
+    np.testing.assert_allclose(grown.radii(), tall.radii())
+    np.testing.assert_allclose(grown.lengths(), tall.lengths())
+    assert grown.shoulder_half_width_m == pytest.approx(tall.shoulder_half_width_m)
+    with pytest.raises(ValueError, match="positive finite factor"):
+        small.scaled(0.0)
+
+
+def _grow_fixture(head_top_m, beside_top_m=None, height=1.3):
+    """A person 'self' for PersonTracker.grow, one label whose column over the head (at x = y = 0)
+    reaches ``head_top_m`` and, 20 cm beside it, a raised hand reaching ``beside_top_m``."""
+    from occlupose.labelling import Label, LabelFrame
+
+    box = GridBox((-1, -1, 0), (1, 1, 2.5), 0.05)
+    volume = np.zeros(box.shape, np.int32)
+    volume[19:21, 19:21, : int(round(head_top_m / 0.05))] = 7  # cells around (0, 0)
+    if beside_top_m is not None:
+        volume[23, 19:21, : int(round(beside_top_m / 0.05))] = 7  # x = 0.175 m
+    label = Label(7, int((volume == 7).sum()), np.zeros(3), np.zeros(3), np.ones(3), 10)
+    shape = BodyShape.from_dimensions(height)
+    lifts = []
+    person = SimpleNamespace(config=TrackerConfig(), shape=shape, _tops=[],
+                             pose=neutral_pose((0.0, 0.0, shape.standing_pelvis_height_m), 0.0),
+                             filter=SimpleNamespace(translate=lambda dofs, delta: lifts.append((dofs, float(delta[0])))))
+    joints = np.zeros((15, 3))
+    joints[0] = (0.01, -0.02, height - 0.1)  # the head
+    estimate = SimpleNamespace(paused=False, joints_m=joints)
+    return person, LabelFrame((label,), volume, (0, 0, 0)), box, estimate, lifts
+
+
+def test_a_body_built_too_short_grows_to_the_head_the_label_shows_and_never_shrinks():
+    from occlupose.tracker import HISTORY_FRAMES
+
+    person, labels, box, estimate, lifts = _grow_fixture(1.80)
+    pelvis = person.shape.standing_pelvis_height_m
+    grew = [PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(HISTORY_FRAMES)]
+    assert grew == [False] * (HISTORY_FRAMES - 1) + [True]  # only once the top has stayed up for HISTORY_FRAMES
+    assert person.shape.standing_height_m == pytest.approx(1.80 + 0.025, abs=1e-6)  # as Tracker._body measures it
+    lift = person.shape.standing_pelvis_height_m - pelvis
+    assert lift > 0.1 and person.pose[2] == pytest.approx(pelvis + lift) and lifts == [((2,), pytest.approx(lift))]
+    # a label no higher than the body (seated again) does not shrink it; a paused frame restarts the count
+    person, labels, box, estimate, _ = _grow_fixture(1.0, height=1.75)
+    assert not any(PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(3 * HISTORY_FRAMES))
+    assert person.shape.standing_height_m == pytest.approx(1.75, rel=2e-3)
+    person, labels, box, estimate, _ = _grow_fixture(1.80)
+    for frame in range(2 * HISTORY_FRAMES - 2):
+        estimate.paused = frame == HISTORY_FRAMES - 2
+        assert not PersonTracker.grow(person, 7, labels, box, estimate)
+
+
+def test_a_hand_raised_beside_the_head_does_not_grow_the_body():
+    from occlupose.tracker import HISTORY_FRAMES
+
+    person, labels, box, estimate, _ = _grow_fixture(1.30, beside_top_m=2.0)
+    assert not any(PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(2 * HISTORY_FRAMES))
+    assert person.shape.standing_height_m == pytest.approx(1.3, rel=2e-3)
+    assert TrackerConfig().grow_body and not TrackerConfig(grow_body=False).grow_body

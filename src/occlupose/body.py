@@ -29,7 +29,7 @@ hanging), the knee ``Ry(+flexion)`` (shin backward). The head is ``R_torso @ Rz(
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -188,6 +188,21 @@ class BodyShape:
         base, h = self.neck_length_m, self.head.length_m
         start, end = base + self.head.proximal_radius_m, base + h - self.head.distal_radius_m
         return (start, end) if end >= start else (base + h / 2, base + h / 2)
+
+    @property
+    def standing_height_m(self) -> float:
+        """Floor to the top of the head standing upright: ``height_m`` of :meth:`from_dimensions`."""
+        return (self.ankle_height_m + self.shin.length_m + self.thigh.length_m + self.torso.length_m + self.neck_length_m
+                + self.head.length_m)
+
+    def scaled(self, factor: float) -> "BodyShape":
+        """The same build ``factor`` times as big: every length, radius and offset times ``factor``."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"Expected a positive finite factor, got {factor!r}")
+        cones = {name: Cone(c.length_m * factor, c.proximal_radius_m * factor, c.distal_radius_m * factor)
+                 for name in ("torso", "head", "upper_arm", "forearm", "thigh", "shin") for c in [getattr(self, name)]}
+        return replace(self, **cones, **{name: getattr(self, name) * factor for name in
+                                         ("neck_length_m", "shoulder_half_width_m", "hip_half_width_m", "ankle_height_m")})
 
     @property
     def standing_pelvis_height_m(self) -> float:

@@ -48,6 +48,7 @@ COMMENTS = {
                 "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
                 "floor_z_m": "height of the floor in the world frame, m",
                 "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis",
+                "grow_body": "a body built shorter than the label shows over its head grows to it",
                 "search_hidden_legs": "estimate hidden legs anyway: walking, always or never (unset: never, the paper)",
                 "diffusion_scale": "factor on the motion model's per-DOF diffusion (tracker.DIFFUSION), all methods",
                 "reid_window_s": "a person whose label is lost keeps their ID and body this long (s; 0 = off)",

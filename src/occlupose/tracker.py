@@ -35,6 +35,12 @@ TURNED_FRAMES = 5
 HISTORY_FRAMES = 15
 #: Frames of label centres used to tell a walking direction.
 HEADING_FRAMES = 6
+#: Label cells within this horizontal distance (m) of the estimated head are the top of the head (see PersonTracker.grow).
+GROW_RADIUS_M = 0.1
+#: The body grows when the head's top stays this much (m) above the body's standing height for HISTORY_FRAMES frames.
+GROW_MARGIN_M = 0.1
+#: The tallest body built (m), as in Tracker._body.
+MAX_HEIGHT_M = 2.1
 
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
@@ -63,6 +69,7 @@ class TrackerConfig:
     body_height_m: float | None = None  # None: estimated from the label's top over the first frames
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
+    grow_body: bool = True  # a body built smaller than the label shows above its head grows to it (first seen seated, cut labels)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
     search_hidden_legs: str | None = None  # estimate hidden legs anyway: "walking", "always" or "never" (None: the default, the paper)
     diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
@@ -263,6 +270,7 @@ class PersonTracker:
         surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None."""
         self.id, self.config, self.cameras = label.id, config, cameras
         self.last_seen_s = 0.0
+        self._tops: list[float] = []  # the label's top over the estimated head, recent frames (see grow)
         self.heading, self.shape = heading, shape
         self._start(label, rng, surface)
 
@@ -336,6 +344,38 @@ class PersonTracker:
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
 
+    def grow(self, label_id: int, labels: LabelFrame, box: GridBox, estimate: PersonEstimate) -> bool:
+        """Our addition: a body built from a label that showed less than the person (they were seated,
+        or cut in two) is too short for good; when the label's top over the estimated head (its
+        cells within GROW_RADIUS_M of the head, horizontally: raised hands beside the head do not
+        count) stays more than GROW_MARGIN_M above the body's standing height for HISTORY_FRAMES
+        tracked frames, the body is scaled up to it (same build; at most MAX_HEIGHT_M) and the
+        pelvis raised by its new leg length. Never shrinks. Returns whether it grew."""
+        if estimate.paused or label_id not in {l.id for l in labels.labels} or labels.volume.size == 0:
+            self._tops.clear()
+            return False
+        cells = np.argwhere(labels.volume == label_id)
+        res, origin = box.resolution_m, np.asarray(box.min_m)
+        xy = origin[:2] + (cells[:, :2] + np.asarray(labels.offset[:2]) + 0.5) * res
+        near = np.linalg.norm(xy - estimate.joints_m[0, :2], axis=1) <= GROW_RADIUS_M
+        if not near.any():
+            self._tops.clear()
+            return False
+        self._tops.append(float(origin[2] + (cells[near, 2].max() + labels.offset[2] + 1) * res))
+        del self._tops[:-HISTORY_FRAMES]
+        height = self.shape.standing_height_m
+        shown = min(self._tops) - self.config.floor_z_m + 0.5 * res  # as Tracker._body measures a height
+        if len(self._tops) < HISTORY_FRAMES or shown <= height + GROW_MARGIN_M or height >= MAX_HEIGHT_M:
+            return False
+        pelvis = self.shape.standing_pelvis_height_m
+        self.shape = self.shape.scaled(min(shown, MAX_HEIGHT_M) / height)
+        lift = np.array([self.shape.standing_pelvis_height_m - pelvis])
+        self.pose = self.pose.copy()
+        self.pose[2] += lift[0]
+        self.filter.translate((2,), lift)
+        self._tops.clear()
+        return True
+
     def _searched_parts(self, visible: np.ndarray) -> np.ndarray:
         """The parts the filter estimates: the visible ones (III-D), and, our option (``search_hidden_legs``,
         off by default), hidden legs while the person walks ("walking") or always ("always"): a
@@ -405,6 +445,8 @@ class Tracker:
             if soft_ok is None and self.config.likelihood.soft_silhouette:
                 soft_ok = {c.name: self._not_background(grid, c, depth_m[c.name]) for c in grid.cameras}
             estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok))
+            if self.config.grow_body and self.config.body_height_m is None:
+                person.grow(label.id, labels, grid.box, estimates[-1])
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
             self._lose(self.people.pop(gone), self._centres.get(gone, []))
         for gone in set(self._centres) - set(self.segmenter.labeller.tracker.active_ids):
