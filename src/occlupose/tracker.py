@@ -39,8 +39,8 @@ HEADING_FRAMES = 6
 GROW_RADIUS_M = 0.1
 #: The body grows when the head's top stays this much (m) above the body's standing height for HISTORY_FRAMES frames.
 GROW_MARGIN_M = 0.1
-#: The tallest body built (m), as in Tracker._body.
-MAX_HEIGHT_M = 2.1
+#: The shortest and the tallest body built from a label (m; Tracker._body, PersonTracker.grow).
+MIN_HEIGHT_M, MAX_HEIGHT_M = 1.3, 2.1
 
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
@@ -351,7 +351,7 @@ class PersonTracker:
         count) stays more than GROW_MARGIN_M above the body's standing height for HISTORY_FRAMES
         tracked frames, the body is scaled up to it (same build; at most MAX_HEIGHT_M) and the
         pelvis raised by its new leg length. Never shrinks. Returns whether it grew."""
-        if estimate.paused or label_id not in {l.id for l in labels.labels} or labels.volume.size == 0:
+        if estimate.paused or labels.volume.size == 0:
             self._tops.clear()
             return False
         cells = np.argwhere(labels.volume == label_id)
@@ -550,7 +550,7 @@ class Tracker:
         height = self.config.body_height_m
         if height is None:
             height = float(np.clip(np.median(rows[:, 2]) - self.config.floor_z_m + 0.5 * self.segmenter.grid.box.resolution_m,
-                                   1.3, 2.1))
+                                   MIN_HEIGHT_M, MAX_HEIGHT_M))
         width = self.config.body_width_m
         if width is None:
             average = SHOULDER_BREADTH_FRACTION * height
