@@ -109,15 +109,16 @@ def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: 
     volume, n = ndimage.label(moving, structure=structure)
     if n == 0:
         return volume.astype(np.int32), []
+    sizes = np.bincount(volume.ravel(), minlength=n + 1)
+    merged = np.arange(n + 1)  # raw component -> joined component
     if params.stack_gap_m > 0 and n > 1:
-        volume, n = _merge_stacked(volume, n, int(np.floor(params.stack_gap_m / box.resolution_m + 1e-9)))
-    flat = volume.ravel()
-    sizes = np.bincount(flat, minlength=n + 1)
+        merged = _merge_stacked(volume, n, int(np.floor(params.stack_gap_m / box.resolution_m + 1e-9)))
+        sizes = np.bincount(merged, weights=sizes).astype(np.int64)
     keep = sizes >= params.min_cells
     keep[0] = False
-    remap = np.zeros(n + 1, dtype=np.int32)
+    remap = np.zeros(len(sizes), dtype=np.int32)
     remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    volume = remap[volume]
+    volume = remap[merged][volume]  # one pass over the volume for both renumberings
     if not keep.any():
         return volume, []
     index = np.nonzero(volume)
@@ -135,10 +136,11 @@ def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: 
     return volume, components
 
 
-def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> tuple[np.ndarray, int]:
+def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> np.ndarray:
     """Join components that lie one above the other: their (x, y) bounding boxes overlapping by at
     least half the area of the smaller, and at most ``gap_cells`` empty cells between their height
-    ranges (overlapping ranges count as no gap). Returns the renumbered volume (1..m) and m."""
+    ranges (overlapping ranges count as no gap). Returns ``(n + 1,)``: each component's joined
+    number, 1..m (0 stays 0)."""
     boxes = ndimage.find_objects(volume, max_label=n)
     lo = np.array([[s.start for s in b] for b in boxes])
     hi = np.array([[s.stop for s in b] for b in boxes])
@@ -149,7 +151,7 @@ def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> tuple[np.ndarr
     stacked = (gap <= gap_cells) & (2 * overlap >= np.minimum(area[:, None], area[None, :]))
     np.fill_diagonal(stacked, False)
     if not stacked.any():
-        return volume, n
+        return np.arange(n + 1)
     parent = np.arange(n + 1)
 
     def root(i):
@@ -164,7 +166,7 @@ def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> tuple[np.ndarr
             parent[max(a, b)] = min(a, b)
     roots = np.array([root(i) for i in range(n + 1)])
     _, renumbered = np.unique(roots, return_inverse=True)  # roots[0] = 0 stays 0
-    return renumbered.astype(volume.dtype)[volume], int(renumbered.max())
+    return renumbered.ravel()
 
 
 @dataclass
