@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ._jit import njit_parallel, prange
 from .camera import Camera
@@ -152,21 +154,9 @@ def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> np.ndarray:
     np.fill_diagonal(stacked, False)
     if not stacked.any():
         return np.arange(n + 1)
-    parent = np.arange(n + 1)
-
-    def root(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, j in zip(*np.nonzero(stacked)):
-        a, b = root(i + 1), root(j + 1)
-        if a != b:
-            parent[max(a, b)] = min(a, b)
-    roots = np.array([root(i) for i in range(n + 1)])
-    _, renumbered = np.unique(roots, return_inverse=True)  # roots[0] = 0 stays 0
-    return renumbered.ravel()
+    # joined groups numbered in the order of their first component, as the components are
+    _, groups = connected_components(csr_matrix(stacked), directed=False)
+    return np.concatenate(([0], groups + 1))
 
 
 @dataclass
