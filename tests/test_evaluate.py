@@ -88,7 +88,10 @@ def test_nothing_tracked_gives_nan_errors_and_100_percent_over():
     ([0.30] * 30, None, False),  # exactly 30 cm is not over
     ([0.31] * 10 + [np.nan] * 11, None, True),  # untracked frames count as over
     ([0.31] * 10 + [np.nan] + [0.31] * 11, [True] * 10 + [False] + [True] * 11, False),  # absent: the run ends
-    ([0.31] * 10 + [0.10] + [0.31] * 11, None, False),  # recovered for one frame
+    ([0.31] * 10 + [0.10] + [0.31] * 11, None, True),  # one good frame is no recovery: 2.2 s
+    ([0.31] * 10 + [0.10] * 5 + [0.31] * 11, None, False),  # recovered for 0.5 s: two runs of 1.0 and 1.1 s
+    ([0.31] * 10 + [0.10] * 4 + [0.31] * 7, None, True),  # 0.4 s: one run of 2.1 s
+    (([np.nan] * 9 + [0.05]) * 5, None, True),  # restarted every tenth frame and lost again: 4.9 s
     ([0.10] * 5 + [0.5] * 25 + [0.10] * 5, None, True),
 ])
 def test_the_fail_criterion_edges(D, present, failed):
@@ -101,8 +104,12 @@ def test_the_fail_thresholds_are_parameters():
     assert _scores([0.25] * 21, fail_error_m=0.2).status == "FAIL"
     assert _scores([0.31] * 11).status == "OK"
     assert _scores([0.31] * 11, fail_duration_s=1.0).status == "FAIL"
+    assert _scores([0.31] * 10 + [0.10] + [0.31] * 11, recovery_s=0).status == "OK"  # any good frame ends a run
+    assert _scores([0.31] * 10 + [0.10] * 5 + [0.31] * 11, recovery_s=0.6).status == "FAIL"
     with pytest.raises(ValueError, match="Expected fail_error_m a finite number > 0, got 0"):
         MetricParams(fail_error_m=0)
+    with pytest.raises(ValueError, match=r"Expected recovery_s a finite number >= 0 \(seconds\), got -1"):
+        MetricParams(recovery_s=-1)
     with pytest.raises(ValueError, match="Expected fail_duration_s a finite number > 0, got nan"):
         MetricParams(fail_duration_s=math.nan)
     with pytest.raises(ValueError, match=r"Expected bins_m three increasing distances > 0 \(metres\), got \(0.2, 0.1, 0.3\)"):

@@ -284,3 +284,43 @@ def test_a_hand_raised_beside_the_head_does_not_grow_the_body():
     assert not any(PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(2 * HISTORY_FRAMES))
     assert person.shape.standing_height_m == pytest.approx(1.3, rel=2e-3)
     assert TrackerConfig().grow_body and not TrackerConfig(grow_body=False).grow_body
+
+
+def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would():
+    """A partition's layers: the fixed parts are drawn once per distinct particle and reused while
+    the particles are copies of those (resampling), re-drawn when a new one appears."""
+    from occlupose.body import PARTITION_DOFS
+    from occlupose.hypotheses import Likelihood, LikelihoodParams, render
+    from occlupose.tracker import LIMB_DOFS, _Scorer
+
+    shape = BodyShape()
+    truth = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
+    body = forward_kinematics(truth[None], shape).segments
+    blank = Likelihood(CAM, np.zeros(CAM.shape), np.zeros(CAM.shape, bool), LikelihoodParams(subsample=1))
+    depth = render(blank.rois[0], body[0], shape.radii())  # the observation: the true pose's own depth
+    likelihood = Likelihood(CAM, depth, depth > 0)
+    visible = np.ones(N_PARTS, bool)
+    visible[PART_NAMES.index("left_shin")] = False  # a hidden part: neither drawn nor scored
+    prior = 5.0
+    scorer = _Scorer(likelihood, shape, visible, prior)
+    rng = np.random.default_rng(3)
+    arm = np.array(PARTITION_DOFS["left_arm"])
+
+    def full(particles):
+        segs = forward_kinematics(particles, shape).segments
+        return -likelihood.sigma(segs, shape.radii(), visible) - prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
+
+    distinct = truth + rng.normal(0, 0.05, (6, truth.size))  # six distinct settings of the fixed parts
+    particles = distinct[rng.integers(0, 6, 40)]
+    particles[:, arm] += rng.normal(0, 0.2, (40, arm.size))
+    np.testing.assert_allclose(scorer(particles, arm), full(particles), rtol=1e-12, atol=1e-9)
+    assert scorer._bases[0].sigma.size == len(np.unique(particles[:, :6], axis=0))
+    resampled = particles[rng.integers(0, 40, 40)]  # copies: the bases are reused
+    resampled[:, arm] += rng.normal(0, 0.1, (40, arm.size))
+    bases = scorer._bases
+    np.testing.assert_allclose(scorer(resampled, arm), full(resampled), rtol=1e-12, atol=1e-9)
+    assert scorer._bases is bases
+    fresh = resampled.copy()
+    fresh[7, :6] += 0.03  # a particle whose fixed parts no base holds: drawn anew
+    np.testing.assert_allclose(scorer(fresh, arm), full(fresh), rtol=1e-12, atol=1e-9)
+    assert scorer._bases is not bases

@@ -163,7 +163,7 @@ def _cmd_evaluate(args) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     try:
         config = config_with(load_config(args.config) if args.config else TrackerConfig(), args.particles, args.layers)
-        params = MetricParams(fail_error_m=args.fail_cm / 100.0, fail_duration_s=args.fail_s)
+        params = MetricParams(fail_error_m=args.fail_cm / 100.0, fail_duration_s=args.fail_s, recovery_s=args.recover_s)
     except EvaluationError:
         raise
     except ValueError as exc:
@@ -265,6 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed-base", type=int, default=0, help="seed of run 0 (default: 0)")
     evaluate.add_argument("--fail-cm", type=float, default=30.0, help="STATUS is FAIL when D stays above this (cm) ... (default: 30)")
     evaluate.add_argument("--fail-s", type=float, default=2.0, help="... for more than this many seconds in a row (default: 2)")
+    evaluate.add_argument("--recover-s", type=float, default=0.5,
+                          help="... where only this many seconds under it in a row end a bad run (default: 0.5)")
     evaluate.add_argument("--background", action="store_true",
                           help="also compare stage 1's person masks with OpenCV's MOG2 and KNN on the sequences with the "
                                "simulator's masks, and measure the moved-chair and empty-room behaviours (a few minutes more)")

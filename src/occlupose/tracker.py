@@ -214,15 +214,17 @@ class _Scorer:
         # the fixed parts' segments depend on their own DOFs only (their ancestors are fixed too);
         # hidden parts' columns are not resampled, so they must not enter the key
         own = sorted(d for p in np.flatnonzero(fixed) for d in PART_DOFS[p])
-        keys = [row.tobytes() for row in np.ascontiguousarray(particles[:, own])]
+        rows = np.ascontiguousarray(particles[:, own])
+        keys = rows.view(np.dtype((np.void, rows.itemsize * rows.shape[1]))).ravel().tolist()  # each row's bytes
         dofs_key = np.asarray(dofs).tobytes()
-        if dofs_key != self._dofs_key or any(k not in self._keys for k in keys):
-            first = {}
-            for n, k in enumerate(keys):
-                first.setdefault(k, n)
+        if dofs_key != self._dofs_key or not self._keys.keys() >= set(keys):
+            first = dict.fromkeys(keys)  # the distinct rows, in the order they first appear
             self._keys = {k: i for i, k in enumerate(first)}
-            self._bases = self.likelihood.render_bases(segments[list(first.values())], self.radii, fixed)
+            index = np.array([self._keys[k] for k in keys], dtype=np.int64)
+            firsts = np.unique(index, return_index=True)[1]  # the first particle with each distinct row
+            self._bases = self.likelihood.render_bases(segments[firsts], self.radii, fixed)
             self._dofs_key = dofs_key
+            return self._bases, index
         return self._bases, np.array([self._keys[k] for k in keys], dtype=np.int64)
 
 

@@ -13,10 +13,12 @@ columns), so the four percentages are over every frame where the person is prese
 are over the tracked frames only.
 
 STATUS, which the paper judged by eye, is automatic here: **FAIL** when D exceeds
-``fail_error_m`` (30 cm) for more than ``fail_duration_s`` (2 s) of consecutive frames in which
-the person is present (untracked frames count as over; frames where the person is absent end a
-run), else **OK**. A run of exactly ``fail_duration_s`` is OK; D equal to ``fail_error_m`` is not
-over.
+``fail_error_m`` (30 cm) for more than ``fail_duration_s`` (2 s) without recovering, else **OK**.
+Untracked frames count as over. A bad run ends when D stays at most ``fail_error_m`` for
+``recovery_s`` (0.5 s) in a row, or at a frame where the person is absent; shorter good stretches
+inside it count towards its length (so a tracker that restarts on a lost person every tenth frame,
+tracked one frame in ten, still fails). A run of exactly ``fail_duration_s`` is OK; D equal to
+``fail_error_m`` is not over. ``recovery_s = 0`` ends a run at the first good frame.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class MetricParams:
     bins_m: tuple[float, float, float] = (0.10, 0.15, 0.20)
     fail_error_m: float = 0.30
     fail_duration_s: float = 2.0
+    recovery_s: float = 0.5
 
     def __post_init__(self):
         bins = tuple(float(b) for b in self.bins_m)
@@ -49,6 +52,9 @@ class MetricParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"Expected {name} a finite number > 0, got {value!r}")
+        r = self.recovery_s
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r < 0:
+            raise ValueError(f"Expected recovery_s a finite number >= 0 (seconds), got {r!r}")
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,7 @@ class SequenceScores:
     untracked_pct: float
     mean_cm: float  # over the tracked frames (NaN when none)
     std_cm: float
-    longest_bad_s: float  # longest run over fail_error_m (untracked included)
+    longest_bad_s: float  # longest run over fail_error_m (untracked included; see longest_bad_run_s)
     failed: bool
 
     @property
@@ -121,9 +127,11 @@ def frame_error(errors_m, joints_mask=None) -> np.ndarray:
         return np.where(count > 0, total / count, np.nan)
 
 
-def longest_bad_run_s(D_m, present, fps: float, threshold_m: float) -> float:
-    """Longest run (seconds, frames / fps) of consecutive present frames with D over ``threshold_m``
-    or untracked (NaN); a frame where the person is absent ends a run.
+def longest_bad_run_s(D_m, present, fps: float, threshold_m: float, recovery_s: float = 0.0) -> float:
+    """Longest bad run (seconds, frames / fps, from its first bad frame to its last): present frames
+    with D over ``threshold_m`` or untracked (NaN), joined across good stretches shorter than
+    ``recovery_s`` (at least one frame: 0 ends a run at the first good frame); a frame where the
+    person is absent ends a run.
 
     D_m : (F,) or (F, P) metres; present : same shape, bool. With P people, the longest of their runs.
     """
@@ -133,14 +141,25 @@ def longest_bad_run_s(D_m, present, fps: float, threshold_m: float) -> float:
         raise ValueError(f"Expected present with the shape of D_m {D.shape}, got {present.shape}")
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
         raise ValueError(f"Expected fps > 0, got {fps!r}")
+    if isinstance(recovery_s, bool) or not isinstance(recovery_s, (int, float)) or not recovery_s >= 0:
+        raise ValueError(f"Expected recovery_s >= 0 (seconds), got {recovery_s!r}")
     with np.errstate(invalid="ignore"):
         bad = present & ~(D <= threshold_m)  # NaN (untracked) is bad
+    recover = max(1, math.ceil(recovery_s * fps - 1e-9))  # good frames in a row that end a run
     longest = 0
-    for column in bad.T:
-        run = 0
-        for value in column:
-            run = run + 1 if value else 0
-            longest = max(longest, run)
+    for bad_column, present_column in zip(bad.T, present.T):
+        start, good = None, 0
+        for t, (is_bad, is_present) in enumerate(zip(bad_column, present_column)):
+            if not is_present:
+                start, good = None, 0
+            elif is_bad:
+                start = t if start is None else start
+                good = 0
+                longest = max(longest, t - start + 1)
+            elif start is not None:
+                good += 1
+                if good >= recover:
+                    start, good = None, 0
     return longest / fps
 
 
@@ -158,7 +177,7 @@ def score_sequence(D_m, present, fps: float, params: MetricParams = MetricParams
     n, n_untracked = values.size, int(values.size - tracked.size)
     pct = (lambda k: 100.0 * k / n) if n else (lambda k: math.nan)
     b10, b15, b20 = params.bins_m
-    longest = longest_bad_run_s(D, present, fps, params.fail_error_m)
+    longest = longest_bad_run_s(D, present, fps, params.fail_error_m, params.recovery_s)
     return SequenceScores(
         frames=int(n), untracked=n_untracked,
         under10_pct=pct(int((tracked < b10).sum())), under15_pct=pct(int((tracked < b15).sum())),

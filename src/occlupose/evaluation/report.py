@@ -195,7 +195,8 @@ def _definitions(params: MetricParams) -> str:
             f"tracked counts as over {b20} cm (and is also given under *untracked*). Each cell is the mean over runs, "
             f"(min-max) over runs; best of each sequence in bold. STATUS: FAIL when D stays over "
             f"{100 * params.fail_error_m:g} cm (or the person is untracked) for more than {params.fail_duration_s:g} s "
-            f"in a row, in any run (the count of failing runs is given). *Visible joints only*: D over the joints the "
+            f"without recovering (only {params.recovery_s:g} s under it in a row ends a bad stretch), in any run (the count "
+            f"of failing runs is given). *Visible joints only*: D over the joints the "
             f"ground truth marks visible in that frame (frames with none are left out). Bins: {b10}, {b15}, {b20} cm.")
 
 
