@@ -121,12 +121,12 @@ def _relabel_joined(labels, n, joined, min_cells):
     return out
 
 
-def label_image(camera, depth, box, volume, offset):
-    """Per-pixel loop: back-project each pixel, look its cell up in the label volume."""
-    out = np.zeros(camera.shape, dtype=np.int32)
+def label_image(camera, depth, box, volume, offset, stride=1, outside=0):
+    """Per-pixel loop: back-project each pixel (every ``stride``-th row and column), look its cell up in the label volume."""
+    out = np.full(camera.shape, outside, dtype=np.int32)
     height, width = camera.shape
-    for v in range(height):
-        for u in range(width):
+    for v in range(0, height, stride):
+        for u in range(0, width, stride):
             d = float(depth[v, u])
             if d <= 0:
                 continue

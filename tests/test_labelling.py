@@ -184,6 +184,18 @@ def test_label_image_matches_the_per_pixel_brute_force():
     slow = naive.label_image(camera, depth, BOX, volume, offset)
     assert (fast != slow).mean() < 2e-3  # float32 ray map vs float64 undistortion on cell borders
     assert (fast > 0).sum() > 100
+    # a grid state volume (uint8) looked up every third pixel, -1 elsewhere: the full image's values there
+    states = volume.astype(np.uint8)
+    strided = label_image(camera, depth, BOX, states, offset, stride=3, outside=-1)
+    slow = naive.label_image(camera, depth, BOX, states, offset, stride=3, outside=-1)
+    assert (strided != slow).mean() < 2e-3 and (strided == -1).mean() > 8 / 9
+    on_grid = np.zeros(SMALL.shape, bool)
+    on_grid[::3, ::3] = True
+    full = label_image(camera, depth, BOX, states, offset, outside=-1)
+    assert np.array_equal(strided[on_grid], full[on_grid]) and (strided[~on_grid] == -1).all()
+    assert np.array_equal(np.where(full == -1, 0, full), fast)  # uint8 and int32 volumes agree
+    with pytest.raises(ValueError, match="Expected stride an integer >= 1 \\(pixels\\), got 0"):
+        label_image(camera, depth, BOX, states, offset, stride=0)
 
 
 def test_labeller_on_a_scene_tracks_a_walking_blob_with_one_id_and_its_mask_is_on_the_blob():

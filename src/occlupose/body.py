@@ -345,8 +345,9 @@ def _fk_kernel_serial(poses, geom, segments, joints):
         _fk_one(poses[n], geom, scratch[0], scratch[1], segments[n], joints[n])
 
 
-#: Below this many poses the serial kernel runs (thread start-up costs more than it saves).
-_PARALLEL_MIN_POSES = 512
+#: Below this many poses the serial kernel runs (thread start-up costs more than it saves; on this 2-core
+#: machine, two threads: 200 poses 36 us against 83 us serial, benchmarks/bench_tracker.py's tracker).
+_PARALLEL_MIN_POSES = 64
 
 
 def forward_kinematics(poses: np.ndarray, shape: BodyShape = BodyShape()) -> BodyPose:

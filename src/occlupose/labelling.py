@@ -222,13 +222,14 @@ class LabelTracker:
 
 
 @njit_parallel
-def _label_image_kernel(depth, rays, t_wc, origin, res, volume, offset, out):
+def _label_image_kernel(depth, rays, t_wc, origin, res, volume, offset, stride, outside, out):
     height, width = depth.shape
     sa, sb, sc = volume.shape
-    for v in prange(height):
-        for u in range(width):
+    out[:, :] = outside
+    for row in prange((height + stride - 1) // stride):
+        v = row * stride
+        for u in range(0, width, stride):
             d = depth[v, u]
-            label = 0
             if d > 0.0:
                 xc = rays[v, u, 0] * d
                 yc = rays[v, u, 1] * d
@@ -236,26 +237,34 @@ def _label_image_kernel(depth, rays, t_wc, origin, res, volume, offset, out):
                 j = int(np.floor((t_wc[1, 0] * xc + t_wc[1, 1] * yc + t_wc[1, 2] * d + t_wc[1, 3] - origin[1]) / res)) - offset[1]
                 k = int(np.floor((t_wc[2, 0] * xc + t_wc[2, 1] * yc + t_wc[2, 2] * d + t_wc[2, 3] - origin[2]) / res)) - offset[2]
                 if 0 <= i < sa and 0 <= j < sb and 0 <= k < sc:
-                    label = volume[i, j, k]
-            out[v, u] = label
+                    out[v, u] = volume[i, j, k]
 
 
-def label_image(camera: Camera, depth_m: np.ndarray, box: GridBox, volume: np.ndarray, offset=(0, 0, 0)) -> np.ndarray:
+def label_image(camera: Camera, depth_m: np.ndarray, box: GridBox, volume: np.ndarray, offset=(0, 0, 0),
+                stride: int = 1, outside: int = 0) -> np.ndarray:
     """Per-pixel label of a depth image (paper Fig. 2d).
 
     Each pixel with a reading is back-projected to 3D (``camera.ray_map`` times depth), looked up in
-    the grid, and given the value of ``volume`` (``(a, b, c)`` int32 covering cells from ``offset``)
-    at that cell; 0 elsewhere. Returns ``(H, W)`` int32.
+    the grid, and given the value of ``volume`` (``(a, b, c)`` int32 or uint8 covering cells from
+    ``offset``) at that cell; ``outside`` (0) where there is no reading or the cell is outside the
+    volume. With ``stride`` > 1 only the pixels at rows and columns ``0, stride, 2 stride, ...`` are
+    looked up (those a likelihood sampled at that stride reads), the others are ``outside``.
+    Returns ``(H, W)`` int32.
     """
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
     if depth.shape != camera.shape:
         raise ValueError(f"Expected a depth image of shape {camera.shape} for camera {camera.name!r}, got {depth.shape}")
-    volume = np.ascontiguousarray(volume, dtype=np.int32)
+    volume = np.asarray(volume)
+    if volume.dtype not in (np.int32, np.uint8):
+        volume = volume.astype(np.int32)
+    volume = np.ascontiguousarray(volume)
     if volume.ndim != 3:
         raise ValueError(f"Expected a 3D label volume, got shape {volume.shape}")
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise ValueError(f"Expected stride an integer >= 1 (pixels), got {stride!r}")
     out = np.empty(camera.shape, dtype=np.int32)
     _label_image_kernel(depth, camera.ray_map, np.asarray(camera.T_world_camera), np.asarray(box.min_m, dtype=np.float64),
-                        box.resolution_m, volume, np.asarray(offset, dtype=np.int64), out)
+                        box.resolution_m, volume, np.asarray(offset, dtype=np.int64), int(stride), np.int32(outside), out)
     return out
 
 

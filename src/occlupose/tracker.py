@@ -8,6 +8,7 @@ explains "moving" so a person who keeps still is not absorbed into the backgroun
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -505,12 +506,14 @@ class Tracker:
             del self.people[key]
         return lost
 
-    @staticmethod
-    def _not_background(grid, camera, depth) -> np.ndarray:
+    def _not_background(self, grid, camera, depth) -> np.ndarray:
         """``(H, W)`` bool: pixels whose measured point lies in a grid cell that is not STATIC (our
-        soft silhouette may count them; a body must not be rewarded for lying on the couch)."""
-        state = label_image(camera, depth, grid.box, grid.state.astype(np.int32) + 1)  # 0: outside the grid
-        return (state != 0) & (state != STATIC + 1)
+        soft silhouette may count them; a body must not be rewarded for lying on the couch). Only the
+        pixels the likelihood samples are looked up (every gcd(subsample, coarse_subsample) pixels);
+        the others are False, and never read."""
+        params = self.config.likelihood
+        stride = math.gcd(params.subsample, params.coarse_subsample)
+        return label_image(camera, depth, grid.box, grid.state, stride=stride, outside=STATIC) != STATIC
 
     @staticmethod
     def _observe(label: Label, cameras, timestamp_s: float) -> np.ndarray:
