@@ -82,6 +82,17 @@ def test_the_demo_poses_are_what_occlupose_track_writes(demo, tmp_path):
     out, _ = demo
     assert main(["track", str(out / "scene"), "--out", str(tmp_path / "poses.jsonl"), "--quiet"]) == 0
     assert (tmp_path / "poses.jsonl").read_text() == (out / "poses.jsonl").read_text()  # same writer, same tracker, same seed
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        assert main(["track", str(out / "scene"), "--out", str(tmp_path / "one.jsonl"), "--threads", "1", "--quiet"]) == 0
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(before)
+    assert (tmp_path / "one.jsonl").read_text() == (out / "poses.jsonl").read_text()  # one thread: the same poses
+    assert main(["track", str(out / "scene"), "--out", str(tmp_path / "none.jsonl"), "--threads", "0", "--quiet"]) == 2
+    assert not (tmp_path / "none.jsonl").exists()
 
 
 def test_the_demo_prints_its_figures(demo, capsys):

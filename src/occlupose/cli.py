@@ -92,6 +92,14 @@ def _cmd_track(args) -> int:
     if (args.live is None) == (args.sequence is None):
         print("occlupose: usage: occlupose track RECORDING, or occlupose track --live SOURCE", file=sys.stderr)
         return 2
+    if args.threads is not None:
+        import numba
+
+        if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
+            print(f"occlupose: expected --threads in 1..{numba.config.NUMBA_NUM_THREADS} (this machine's cores), "
+                  f"got {args.threads}", file=sys.stderr)
+            return 2
+        numba.set_num_threads(args.threads)  # the poses do not depend on it
     export_out = track_export_path(args, out)  # --format: checked before tracking, a refusal comes before the work
     if args.live is not None and (args.viz or args.save):
         print("occlupose: --viz / --save are not available with --live yet: record the session "
@@ -226,6 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--config", default=None, help="a TOML configuration (see `occlupose config --defaults`)")
     track.add_argument("--out", default="poses.jsonl")
     track.add_argument("--seed", type=int, default=0)
+    track.add_argument("--threads", type=int, default=None,
+                       help="numba threads (default: one per core); 1 is faster on a machine busy with other work")
     track.add_argument("--particles", type=int, default=None, help="particles (default: the method's paper setting)")
     track.add_argument("--layers", type=int, default=None, help="annealing layers (ours, apf)")
     track.add_argument("--strict", action="store_true")
