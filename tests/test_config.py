@@ -77,3 +77,15 @@ def test_a_file_that_sets_one_key_keeps_every_other_default_of_the_tracker():
     assert config.likelihood == TrackerConfig().likelihood and config.likelihood.occlusion_aware
     assert config.grid == TrackerConfig().grid and config.occlusion == TrackerConfig().occlusion
     assert config_from_dict({"likelihood": {"coarse_subsample": 8}}).likelihood.soft_silhouette
+
+
+def test_the_example_configurations_load_and_change_only_what_they_say():
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    fast = load_config(examples / "fast.toml")
+    assert (fast.likelihood.subsample, fast.likelihood.coarse_subsample) == (8, 8)
+    assert fast.likelihood.soft_silhouette and fast.likelihood.occlusion_aware and fast.method == TrackerConfig().method
+    paper = load_config(examples / "paper_likelihood.toml")
+    assert not paper.likelihood.soft_silhouette and not paper.likelihood.occlusion_aware
+    assert paper.likelihood.subsample == TrackerConfig().likelihood.subsample
