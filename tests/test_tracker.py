@@ -59,6 +59,25 @@ def test_legs_behind_a_low_wall_are_hidden_and_their_children_follow():
     assert len(JOINT_PART) == 15 and state.joints.all()
 
 
+def test_a_torso_hidden_below_a_seen_head_pauses_unless_tracked_through_the_head():
+    from occlupose.occlusion import OcclusionParams
+
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
+    chest_high = grid_seeing(ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 1.5), "chest-high wall"),))
+    paper = PartVisibility().update(pose, shape, chest_high)
+    assert paper.paused and not paper.visible.any()  # the paper: a hidden torso pauses, its children follow it
+    state = PartVisibility(OcclusionParams(track_hidden_torso=True)).update(pose, shape, chest_high)
+    names = dict(zip(PART_NAMES, state.visible))
+    assert not state.paused and names["torso"] and names["head"]  # the head, seen, places the torso
+    assert not any(names[n] for n in ("left_thigh", "right_shin", "left_forearm"))  # the rest stays hidden
+    hidden = PartVisibility(OcclusionParams(track_hidden_torso=True)).update(
+        pose, shape, grid_seeing(ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 2.5), "screen"),)))
+    assert hidden.paused and not hidden.visible.any()  # nothing seen: paused as in the paper
+    with pytest.raises(ValueError, match="Expected track_hidden_torso true or false, got 1"):
+        OcclusionParams(track_hidden_torso=1)
+
+
 def test_spheres_are_seen_through_any_camera():
     shape = BodyShape()
     pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), 0.0)
