@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import os
 import shutil
@@ -340,6 +341,18 @@ def test_a_result_stored_before_a_key_that_is_unset_existed_is_still_up_to_date(
                                                         "skipped_frames": result.skipped_frames})
         # APF's preset is what it was (Deutscher's 0.5): still up to date; OURS' changed (0.3): stale
         assert _up_to_date(copy, result.params) == (method == "apf")
+    # a key of a section added later (LATER_KEYS), at the value that does what the code did before
+    path = reference / "runs" / f"{SEQUENCES[0]}__apf__run0.npz"
+    result = read_result(path)
+    old = json.loads(json.dumps(result.params))
+    del old["config"]["occlusion"]["track_hidden_torso"]
+    arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
+    copy = write_result(tmp_path / "later.npz", old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
+                                                     "skipped_frames": result.skipped_frames})
+    assert _up_to_date(copy, result.params)
+    changed = json.loads(json.dumps(result.params))
+    changed["config"]["occlusion"]["track_hidden_torso"] = True
+    assert not _up_to_date(copy, changed) and not _up_to_date(path, changed)
 
 
 def test_sigkill_and_restart_lose_nothing_and_give_the_same_report(reference, suite, tmp_path):

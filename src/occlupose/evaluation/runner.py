@@ -326,11 +326,21 @@ def _legacy_resolved(params: dict) -> dict:
     return _resolved(dataclasses.replace(presets[method], **overrides), handles, "never")
 
 
+#: Keys of a configuration section added after results were stored, with the value that does what
+#: the code did before they existed: a result stored without the key matches a configuration that
+#: holds that value (any other value is a changed parameter).
+LATER_KEYS = {("occlusion", "track_hidden_torso"): False}
+
+
 def _comparable(params: dict) -> dict:
     """``params`` as compared on resume: the configuration's unset (None) keys dropped, so a result
     stored before such a key existed still matches while the key stays unset; what unset keys
-    stood for is compared in ``resolved`` (filled in by :func:`_legacy_resolved` for older results)."""
+    stood for is compared in ``resolved`` (filled in by :func:`_legacy_resolved` for older results);
+    the :data:`LATER_KEYS` at their earlier behaviour dropped likewise."""
     config = {k: v for k, v in params.get("config", {}).items() if v is not None}
+    for (section, key), value in LATER_KEYS.items():
+        if isinstance(config.get(section), dict) and config[section].get(key, value) == value:
+            config[section] = {k: v for k, v in config[section].items() if k != key}
     resolved = params["resolved"] if "resolved" in params else _legacy_resolved(params)
     return {**params, "config": config, "resolved": resolved}
 
