@@ -89,3 +89,5 @@ def test_the_example_configurations_load_and_change_only_what_they_say():
     paper = load_config(examples / "paper_likelihood.toml")
     assert not paper.likelihood.soft_silhouette and not paper.likelihood.occlusion_aware
     assert paper.likelihood.subsample == TrackerConfig().likelihood.subsample
+    torso = load_config(examples / "track_hidden_torso.toml")
+    assert torso.occlusion.track_hidden_torso and not TrackerConfig().occlusion.track_hidden_torso
