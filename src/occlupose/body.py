@@ -346,7 +346,7 @@ def _fk_kernel_serial(poses, geom, segments, joints):
 
 
 #: Below this many poses the serial kernel runs (thread start-up costs more than it saves; on this 2-core
-#: machine, two threads: 200 poses 36 us against 83 us serial, benchmarks/bench_tracker.py's tracker).
+#: machine, two threads: 200 poses 36 us against 83 us serial, timed over 500 calls of each kernel).
 _PARALLEL_MIN_POSES = 64
 
 
