@@ -218,15 +218,15 @@ class _Scorer:
         rows = np.ascontiguousarray(particles[:, own])
         keys = rows.view(np.dtype((np.void, rows.itemsize * rows.shape[1]))).ravel().tolist()  # each row's bytes
         dofs_key = np.asarray(dofs).tobytes()
-        if dofs_key != self._dofs_key or not self._keys.keys() >= set(keys):
-            first = dict.fromkeys(keys)  # the distinct rows, in the order they first appear
-            self._keys = {k: i for i, k in enumerate(first)}
-            index = np.array([self._keys[k] for k in keys], dtype=np.int64)
+        stale = dofs_key != self._dofs_key or not self._keys.keys() >= set(keys)
+        if stale:  # the distinct rows, numbered in the order they first appear
+            self._keys = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+        index = np.array([self._keys[k] for k in keys], dtype=np.int64)
+        if stale:
             firsts = np.unique(index, return_index=True)[1]  # the first particle with each distinct row
             self._bases = self.likelihood.render_bases(segments[firsts], self.radii, fixed)
             self._dofs_key = dofs_key
-            return self._bases, index
-        return self._bases, np.array([self._keys[k] for k in keys], dtype=np.int64)
+        return self._bases, index
 
 
 def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_z: float = 0.0) -> tuple[float, float]:
