@@ -355,6 +355,25 @@ def test_a_result_stored_before_a_key_that_is_unset_existed_is_still_up_to_date(
     assert not _up_to_date(copy, changed) and not _up_to_date(path, changed)
 
 
+def test_an_unset_occlusion_aware_matches_a_result_that_wrote_out_what_it_stands_for(reference, tmp_path):
+    """Results stored while the tracker gave every method the occlusion-aware pixels hold
+    ``occlusion_aware: true``; unset now means "with occlusion handling": still OURS' value, not
+    the baselines'."""
+    for method, same in (("ours", True), ("apf", False)):
+        path = reference / "runs" / f"{SEQUENCES[0]}__{method}__run0.npz"
+        result = read_result(path)
+        assert result.params["config"]["likelihood"]["occlusion_aware"] is None  # the default now
+        old = json.loads(json.dumps(result.params))
+        old["config"]["likelihood"]["occlusion_aware"] = True
+        arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
+        copy = write_result(tmp_path / path.name, old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
+                                                        "skipped_frames": result.skipped_frames})
+        assert _up_to_date(copy, result.params) == same
+        explicit = json.loads(json.dumps(result.params))
+        explicit["config"]["likelihood"]["occlusion_aware"] = True  # asked for by name: matches either way
+        assert _up_to_date(copy, explicit)
+
+
 def test_sigkill_and_restart_lose_nothing_and_give_the_same_report(reference, suite, tmp_path):
     out = tmp_path / "report"
     command = [sys.executable, "-m", "occlupose.cli", "evaluate", str(suite), "--out", str(out), *SMALL]

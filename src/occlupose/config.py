@@ -34,7 +34,7 @@ COMMENTS = {
     "likelihood": {"D_m": "the paper's D (100 mm), m", "f_mismatch": "f on pixels in one silhouette only",
                    "subsample": "pixel stride of the hypothesis renderer", "soft_silhouette": "count depth-matching pixels outside the mask",
                    "coarse_subsample": "pixel stride when the whole body moves (torso partition)",
-                   "occlusion_aware": "no cost where the measured surface is in front of the model"},
+                   "occlusion_aware": "no cost where the measured surface is in front of the model (unset: with occlusion_handling, i.e. ours only)"},
     "occlusion": {"spheres_per_part": "spheres per body part (Fig. 6b)", "hidden_fraction": "a part is hidden above this fraction of unseen spheres",
                   "surface_offset": "sphere test point towards the camera, in radii", "widen": "diffusion factor for a part visible again",
                   "track_hidden_torso": "track a hidden torso through the parts that are seen instead of pausing"},

@@ -84,7 +84,9 @@ class LikelihoodParams:
         measured surface lies more than D in front of the rendered one (a couch before the legs)
         costs nothing: the model is hidden there, the pixel cannot tell. Part-level occlusion
         handling (III-D) drops parts the grid says are hidden; this covers the pixels of parts it
-        keeps, and the model's errors in depth it cannot see.
+        keeps, and the model's errors in depth it cannot see. It is occlusion handling too, so
+        ``None`` (unset) lets :class:`~occlupose.tracker.TrackerConfig` decide: on where the method
+        handles occlusion (OURS), off for the baselines, as in the paper; read here, None is off.
     """
 
     D_m: float = 0.10
@@ -92,12 +94,13 @@ class LikelihoodParams:
     subsample: int = 4
     soft_silhouette: bool = False
     coarse_subsample: int = 4
-    occlusion_aware: bool = False
+    occlusion_aware: bool | None = False
 
     def __post_init__(self):
         for name in ("soft_silhouette", "occlusion_aware"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"Expected {name} true or false, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)) and not (name == "occlusion_aware" and value is None):
+                raise ValueError(f"Expected {name} true or false{' (or unset)' if name == 'occlusion_aware' else ''}, got {value!r}")
         for name in ("D_m", "f_mismatch"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -54,7 +54,8 @@ class TrackerConfig:
 
     grid: GridConfig = field(default_factory=GridConfig)
     labelling: LabellingParams = field(default_factory=LabellingParams)
-    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True, occlusion_aware=True))
+    # occlusion_aware unset: on where the method handles occlusion (OURS), off for the baselines (likelihood_params)
+    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True, occlusion_aware=None))
     occlusion: OcclusionParams = field(default_factory=OcclusionParams)
     method: str = "ours"
     n_particles: int | None = None
@@ -108,6 +109,15 @@ class TrackerConfig:
     @property
     def handles_occlusion(self) -> bool:
         return self.method == "ours" if self.occlusion_handling is None else bool(self.occlusion_handling)
+
+    @property
+    def likelihood_params(self) -> LikelihoodParams:
+        """The likelihood as the tracker uses it: an unset ``occlusion_aware`` resolved to
+        :attr:`handles_occlusion` (the occlusion-aware pixels are occlusion handling: OURS has
+        them, the paper's baselines APF and PS do not; docs/decisions.md)."""
+        if self.likelihood.occlusion_aware is not None:
+            return self.likelihood
+        return replace(self.likelihood, occlusion_aware=self.handles_occlusion)
 
     def filter_settings(self):
         return make_filter(self.method, self.n_particles, self.n_layers, self.survival)
@@ -318,7 +328,7 @@ class PersonTracker:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
-                                                 [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood,
+                                                 [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood_params,
                                                  None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras])
             eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
             to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))

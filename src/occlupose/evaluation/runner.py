@@ -338,6 +338,12 @@ def _comparable(params: dict) -> dict:
     stood for is compared in ``resolved`` (filled in by :func:`_legacy_resolved` for older results);
     the :data:`LATER_KEYS` at their earlier behaviour dropped likewise."""
     config = {k: v for k, v in params.get("config", {}).items() if v is not None}
+    likelihood = config.get("likelihood")
+    if isinstance(likelihood, dict) and likelihood.get("occlusion_aware", False) is None:
+        # unset: what it stands for (TrackerConfig.likelihood_params), so a result stored with the
+        # value written out matches; results stored before it could be unset hold it written out
+        handles = params.get("method") == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
+        config["likelihood"] = {**likelihood, "occlusion_aware": handles}
     for (section, key), value in LATER_KEYS.items():
         if isinstance(config.get(section), dict) and config[section].get(key, value) == value:
             config[section] = {k: v for k, v in config[section].items() if k != key}
