@@ -7,7 +7,7 @@ import pytest
 
 import naive
 from occlupose.camera import Camera, Intrinsics
-from occlupose.grid import MOVING, GridBox, OccupancyGrid
+from occlupose.grid import MOVING, STATIC, GridBox, OccupancyGrid
 from occlupose.labelling import Labeller, LabellingParams, LabelTracker, find_components, label_image
 from occlupose.scene import Blob, Box, Scene
 
@@ -64,6 +64,45 @@ def test_components_match_scipy_twin_on_random_volumes(seed, connectivity):
         cells = np.argwhere(volume == comp.index)
         np.testing.assert_allclose(comp.centre_m, (cells.mean(0) + offset + 0.5) * 0.05)
         assert comp.n_cells == len(cells) >= 4
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("connectivity", [6, 18, 26])
+def test_the_cell_list_kernel_numbers_components_as_scipy_does(seed, connectivity):
+    """The union-find over the moving cells against its twin, scipy.ndimage.label: the same label
+    for every cell, numbered in raster order of each component's first cell; the volume's edges
+    do not wrap around."""
+    from occlupose.labelling import _label_cells_kernel, _neighbour_offsets
+
+    rng = np.random.default_rng(seed)
+    moving = rng.random(tuple(rng.integers(1, 16, 3))) < rng.uniform(0.05, 0.6)
+    moving[0, 0, -1] = moving[0, 1, 0] = True  # neighbours in flat order only, across an edge
+    cells = np.flatnonzero(moving).astype(np.int64)
+    labels, n = _label_cells_kernel(cells, np.array(moving.shape, dtype=np.int64), _neighbour_offsets(connectivity))
+    reference = naive.connected_components(moving, connectivity, min_cells=1)
+    assert n == reference.max() and (labels == reference.ravel()[cells]).all()
+
+
+def test_the_label_volume_is_cropped_to_the_labels():
+    from occlupose.labelling import LabelFrame
+
+    grid_box = GridBox((0, 0, 0), (2, 2, 2), 0.05)
+    moving = np.zeros(grid_box.shape, dtype=bool)
+    moving[10:16, 10:14, 0:8] = True  # a person
+    moving[0, 0, 0] = moving[39, 39, 39] = True  # two noise cells widen the moving box
+    volume, comps = find_components(moving, grid_box, params=LabellingParams(min_cells=5))
+    assert volume.shape == moving.shape and len(comps) == 1
+
+    class Grid:  # what Labeller.step reads of a grid
+        box, cameras = grid_box, ()
+        state = np.where(moving, MOVING, STATIC).astype(np.uint8)
+
+        def moving_bounds(self):
+            return tuple(slice(int(a.min()), int(a.max()) + 1) for a in np.nonzero(moving))
+
+    frame = Labeller(LabellingParams(min_cells=5)).step(Grid())
+    assert isinstance(frame, LabelFrame) and frame.volume.shape == (6, 4, 8) and frame.offset == (10, 10, 0)
+    assert (frame.volume == 1).all()
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -220,6 +259,12 @@ def test_labeller_on_a_scene_tracks_a_walking_blob_with_one_id_and_its_mask_is_o
             points = camera.backproject(np.argwhere(mask)[:, ::-1].astype(float), depth["cam"][mask])
             radial = np.linalg.norm(points[:, :2] - truth[:2], axis=1)
             assert mask.sum() > 200 and np.quantile(radial, 0.99) < blob.radius_m + 0.1
+            # the volume is cropped to the labels: the whole grid's masks are the same
+            whole = np.zeros(grid.box.shape, dtype=np.int32)
+            a, b, c = out.offset
+            whole[a:a + out.volume.shape[0], b:b + out.volume.shape[1], c:c + out.volume.shape[2]] = out.volume
+            assert np.array_equal(label_image(camera, depth["cam"], grid.box, whole, (0, 0, 0)), out.masks["cam"])
+            assert (out.volume > 0).sum() == label.n_cells and (out.volume > 0).any(axis=(1, 2))[[0, -1]].all()
     assert len(set(seen)) == 1
 
 

@@ -2,9 +2,12 @@
 
 Per frame:
 
-1. the MOVING cells of the grid are labelled by 3D connected components (``scipy.ndimage.label``
-   on the smallest index box that holds them all, 26-connectivity by default); components with
-   fewer than ``min_cells`` cells are dropped as noise;
+1. the MOVING cells of the grid are labelled by 3D connected components (26-connectivity by
+   default) on the smallest index box that holds them all: a union-find over the list of moving
+   cells (a numba kernel; a few hundred cells in a box of a few hundred thousand, which a few
+   noise cells far apart make wide), numbered as ``scipy.ndimage.label`` numbers them, in the
+   raster order of each component's first cell; components with fewer than ``min_cells`` cells
+   are dropped as noise;
 2. each component's centre of mass and bounding box are computed in world metres;
 3. :class:`LabelTracker` matches the components to the labels of the previous frames by nearest
    centre of mass under ``match_distance_m`` (one-to-one, closest pairs first), so IDs persist;
@@ -19,11 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
-from ._jit import njit_parallel, prange
+from ._jit import njit_parallel, njit_serial, prange
 from .camera import Camera
 from .grid import MOVING, GridBox, OccupancyGrid
 
@@ -86,8 +86,9 @@ class Label:
 class LabelFrame:
     """Stage 2's output for one frame.
 
-    ``volume`` holds, for the cells in the index box ``offset .. offset + volume.shape``, the label
-    ID (0 = no label); ``masks`` maps camera name to a ``(H, W)`` int32 image of label IDs.
+    ``volume`` holds, for the cells in the index box ``offset .. offset + volume.shape`` (the
+    smallest one that holds every label's cells; empty when there is no label), the label ID (0 =
+    no label); ``masks`` maps camera name to a ``(H, W)`` int32 image of label IDs.
     """
 
     labels: tuple[Label, ...]
@@ -100,6 +101,72 @@ class LabelFrame:
         return self.masks[camera_name] == label_id
 
 
+def _neighbour_offsets(connectivity: int) -> np.ndarray:
+    """``(k, 3) int64``: the neighbours of a cell that come before it in raster (C) order, for
+    ``connectivity`` 6, 18 or 26 (as ``ndimage.generate_binary_structure(3, rank)`` has them)."""
+    rank = _STRUCTURES[connectivity]
+    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+               if 0 < abs(a) + abs(b) + abs(c) <= rank and (a, b, c) < (0, 0, 0)]
+    return np.array(offsets, dtype=np.int64)
+
+
+@njit_serial
+def _label_cells_kernel(cells, shape, offsets):
+    """Connected components of the cells ``cells`` ((k,) int64 flat C-order indices into a volume of
+    ``shape``, increasing): union-find over each cell's earlier neighbours (``offsets``), looked up
+    in a dense index of the volume. Returns ``(k,) int32`` labels 1..n, numbered in the order of
+    each component's first cell, and n."""
+    k = cells.size
+    na, nb, nc = shape[0], shape[1], shape[2]
+    where = np.full(na * nb * nc, -1, dtype=np.int32)
+    for i in range(k):
+        where[cells[i]] = i
+    parent = np.arange(k)
+    for i in range(k):
+        flat = cells[i]
+        a, rest = flat // (nb * nc), flat % (nb * nc)
+        b, c = rest // nc, rest % nc
+        for o in range(offsets.shape[0]):
+            a2, b2, c2 = a + offsets[o, 0], b + offsets[o, 1], c + offsets[o, 2]
+            if a2 < 0 or b2 < 0 or c2 < 0 or a2 >= na or b2 >= nb or c2 >= nc:
+                continue
+            j = where[(a2 * nb + b2) * nc + c2]
+            if j < 0:
+                continue
+            ri, rj = i, j  # union, roots found with path halving; the smaller index is the root
+            while parent[ri] != ri:
+                parent[ri] = parent[parent[ri]]
+                ri = parent[ri]
+            while parent[rj] != rj:
+                parent[rj] = parent[parent[rj]]
+                rj = parent[rj]
+            if ri < rj:
+                parent[rj] = ri
+            elif rj < ri:
+                parent[ri] = rj
+    labels = np.zeros(k, dtype=np.int32)
+    n = 0
+    for i in range(k):  # roots are each component's first cell: number them in order
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if r == i:
+            n += 1
+            labels[i] = n
+        else:
+            labels[i] = labels[r]
+    return labels, n
+
+
+def _boxes(coords: np.ndarray, labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per label 1..n, the cell index box ``lo`` (n, 3) and ``hi`` (n, 3) (exclusive), as ``find_objects``."""
+    lo = np.full((n + 1, 3), np.iinfo(np.int64).max, dtype=np.int64)
+    hi = np.full((n + 1, 3), -1, dtype=np.int64)
+    np.minimum.at(lo, labels, coords)
+    np.maximum.at(hi, labels, coords)
+    return lo[1:], hi[1:] + 1
+
+
 def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: LabellingParams = LabellingParams()):
     """Label the connected components of a boolean cell volume.
 
@@ -107,45 +174,55 @@ def find_components(moving: np.ndarray, box: GridBox, offset=(0, 0, 0), params: 
     component volume ``(a, b, c) int32`` (components below ``min_cells`` removed, the others
     numbered 1..n) and the list of :class:`Component`.
     """
-    structure = ndimage.generate_binary_structure(3, _STRUCTURES[params.connectivity])
-    volume, n = ndimage.label(moving, structure=structure)
-    if n == 0:
-        return volume.astype(np.int32), []
-    sizes = np.bincount(volume.ravel(), minlength=n + 1)
+    volume, components, _, _ = _find_components(moving, box, offset, params)
+    return volume, components
+
+
+def _find_components(moving, box: GridBox, offset, params: LabellingParams):
+    """:func:`find_components`, and the kept components' cell index boxes in ``moving``: ``lows``,
+    ``highs`` (m, 3) int64, highs exclusive (empty when none is kept)."""
+    none = np.empty((0, 3), dtype=np.int64)
+    moving = np.asarray(moving, dtype=bool)
+    cells = np.flatnonzero(moving).astype(np.int64)
+    volume = np.zeros(moving.shape, dtype=np.int32)
+    if cells.size == 0:
+        return volume, [], none, none
+    raw, n = _label_cells_kernel(cells, np.array(moving.shape, dtype=np.int64), _neighbour_offsets(params.connectivity))
+    coords = np.stack(np.unravel_index(cells, moving.shape), axis=1)
+    sizes = np.bincount(raw, minlength=n + 1)
     merged = np.arange(n + 1)  # raw component -> joined component
     if params.stack_gap_m > 0 and n > 1:
-        merged = _merge_stacked(volume, n, int(np.floor(params.stack_gap_m / box.resolution_m + 1e-9)))
+        merged = _merge_stacked(*_boxes(coords, raw, n), int(np.floor(params.stack_gap_m / box.resolution_m + 1e-9)))
         sizes = np.bincount(merged, weights=sizes).astype(np.int64)
     keep = sizes >= params.min_cells
     keep[0] = False
     remap = np.zeros(len(sizes), dtype=np.int32)
     remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    volume = remap[merged][volume]  # one pass over the volume for both renumberings
+    final = remap[merged][raw]  # both renumberings in one
+    volume.ravel()[cells] = final
     if not keep.any():
-        return volume, []
-    index = np.nonzero(volume)
-    values = volume[index]
+        return volume, [], none, none
+    kept = final > 0
+    values, index = final[kept], coords[kept]
     m = int(keep.sum())
     counts = np.bincount(values, minlength=m + 1)[1:]
     res, origin = box.resolution_m, np.asarray(box.min_m)
-    components = []
-    centres = np.stack([np.bincount(values, weights=index[a], minlength=m + 1)[1:] for a in range(3)], axis=1)
+    centres = np.stack([np.bincount(values, weights=index[:, a], minlength=m + 1)[1:] for a in range(3)], axis=1)
     centres = origin + (centres / counts[:, None] + np.asarray(offset) + 0.5) * res
-    for i, slices in enumerate(ndimage.find_objects(volume, max_label=m)):
-        low = np.array([s.start for s in slices]) + offset
-        high = np.array([s.stop for s in slices]) + offset
+    lows, highs = _boxes(index, values, m)
+    components = []
+    for i in range(m):
+        low, high = lows[i] + offset, highs[i] + offset
         components.append(Component(i + 1, int(counts[i]), centres[i], origin + low * res, origin + high * res))
-    return volume, components
+    return volume, components, lows, highs
 
 
-def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> np.ndarray:
+def _merge_stacked(lo: np.ndarray, hi: np.ndarray, gap_cells: int) -> np.ndarray:
     """Join components that lie one above the other: their (x, y) bounding boxes overlapping by at
     least half the area of the smaller, and at most ``gap_cells`` empty cells between their height
-    ranges (overlapping ranges count as no gap). Returns ``(n + 1,)``: each component's joined
-    number, 1..m (0 stays 0)."""
-    boxes = ndimage.find_objects(volume, max_label=n)
-    lo = np.array([[s.start for s in b] for b in boxes])
-    hi = np.array([[s.stop for s in b] for b in boxes])
+    ranges (overlapping ranges count as no gap). ``lo``, ``hi``: (n, 3) the components' cell index
+    boxes (hi exclusive). Returns ``(n + 1,)``: each component's joined number, 1..m (0 stays 0)."""
+    n = lo.shape[0]
     overlap = np.prod(np.clip(np.minimum(hi[:, None, :2], hi[None, :, :2]) - np.maximum(lo[:, None, :2], lo[None, :, :2]),
                               0, None), axis=2)
     area = np.prod(hi[:, :2] - lo[:, :2], axis=1)
@@ -154,9 +231,22 @@ def _merge_stacked(volume: np.ndarray, n: int, gap_cells: int) -> np.ndarray:
     np.fill_diagonal(stacked, False)
     if not stacked.any():
         return np.arange(n + 1)
-    # joined groups numbered in the order of their first component, as the components are
-    _, groups = connected_components(csr_matrix(stacked), directed=False)
-    return np.concatenate(([0], groups + 1))
+    # joined groups (union-find, the smallest member the root) numbered in the order of their
+    # first component, as the components are
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(stacked))):
+        ri, rj = root(int(i)), root(int(j))
+        parent[max(ri, rj)] = min(ri, rj)
+    roots = [root(i) for i in range(n)]
+    number = {r: k + 1 for k, r in enumerate(sorted(set(roots)))}
+    return np.array([0] + [number[r] for r in roots])
 
 
 @dataclass
@@ -278,11 +368,16 @@ class Labeller:
     def step(self, grid: OccupancyGrid, depth_m: dict | None = None) -> LabelFrame:
         """Label ``grid``'s current MOVING cells; with ``depth_m`` (camera name -> image) also the masks."""
         bounds = grid.moving_bounds()
-        if bounds is None:
-            volume, offset, components = np.zeros((0, 0, 0), dtype=np.int32), (0, 0, 0), []
-        else:
-            offset = tuple(s.start for s in bounds)
-            volume, components = find_components(grid.state[bounds] == MOVING, grid.box, offset, self.params)
+        volume, offset, components = np.zeros((0, 0, 0), dtype=np.int32), (0, 0, 0), []
+        if bounds is not None:
+            start = tuple(s.start for s in bounds)
+            volume, components, lows, highs = _find_components(grid.state[bounds] == MOVING, grid.box, start, self.params)
+            if components:  # the volume cropped to the kept components (noise cells far apart widen the moving box)
+                low, high = lows.min(axis=0), highs.max(axis=0)
+                volume = volume[low[0]:high[0], low[1]:high[1], low[2]:high[2]]
+                offset = tuple(int(s + l) for s, l in zip(start, low))
+            else:
+                volume = np.zeros((0, 0, 0), dtype=np.int32)
         ids = self.tracker.update(components)
         id_volume = np.zeros(len(components) + 1, dtype=np.int32)
         for index, label_id in ids.items():
