@@ -242,6 +242,27 @@ def test_hidden_legs_are_searched_while_the_person_walks_when_configured():
 
 
 
+def test_a_person_started_again_after_a_pause_keeps_the_facing_it_had():
+    """A restart after a pause (reinit_after_frames) starts from the yaw held while paused, not from
+    the cameras' side with a wide spread, where a cylinder body could come back facing away."""
+    from occlupose.labelling import Label
+
+    label = Label(1, 400, np.array([0.0, 1.0, 0.9]), np.array([-0.2, 0.8, 0.0]), np.array([0.2, 1.2, 1.8]), 30)
+    shape = BodyShape.from_dimensions(1.75)
+    config = TrackerConfig(n_particles=400, n_layers=2)
+    person = PersonTracker(label, [CAM], config, np.random.default_rng(0), None, shape, None)
+    to_camera = np.arctan2(-2.9 - 1.0, 0.0)  # the camera is at y = -2.9, the person at y = 1
+    assert np.isclose(person.pose[3], to_camera)
+    yaw = person.filter.particles[:, 3]
+    assert np.std(np.angle(np.exp(1j * (yaw - to_camera)))) > 1.0  # unknown: searched widely
+    person._start(label, np.random.default_rng(1), None, facing=2.0)  # paused facing yaw 2.0
+    yaw = person.filter.particles[:, 3]
+    assert np.isclose(person.pose[3], 2.0) and np.std(yaw - 2.0) < 0.4
+    person.heading = -1.0  # walking: where it walks wins
+    person._start(label, np.random.default_rng(1), None, facing=2.0)
+    assert np.isclose(person.pose[3], -1.0)
+
+
 def test_a_scaled_body_keeps_its_build_and_from_dimensions_is_its_standing_height():
     for height in (1.3, 1.75, 2.0):
         assert BodyShape.from_dimensions(height).standing_height_m == pytest.approx(height, rel=2e-3)

@@ -287,8 +287,9 @@ class PersonTracker:
         self.heading, self.shape = heading, shape
         self._start(label, rng, surface)
 
-    def _start(self, label: Label, rng, surface: np.ndarray | None) -> None:
-        """Place a standing pose at the label, facing where it walks (else the cameras)."""
+    def _start(self, label: Label, rng, surface: np.ndarray | None, facing: float | None = None) -> None:
+        """Place a standing pose at the label, facing where it walks, else ``facing`` (the yaw it had
+        before it was paused, when it is started again), else the cameras."""
         config, cameras = self.config, self.cameras
         self.paused_frames = self.turned_frames = 0
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
@@ -299,13 +300,15 @@ class PersonTracker:
         towards = eye[:2] - seen[:2]
         towards /= max(np.linalg.norm(towards), 1e-9)
         root_xy = seen[:2] - self.shape.radii()[0, 0] * towards
-        # facing: where the label walks to (people walk forwards), else the cameras
-        yaw = self.heading if self.heading is not None else float(np.arctan2(towards[1], towards[0]))
+        # facing: where the label walks to (people walk forwards), else where it faced before it was
+        # paused (III-D's memory: a person bending behind a table has not turned round), else the cameras
+        known = self.heading if self.heading is not None else facing
+        yaw = known if known is not None else float(np.arctan2(towards[1], towards[0]))
         pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
         self.filter = ParticleFilter(_state_model(config.diffusion_scale), config.filter_settings())
         spread = DIFFUSION * config.diffusion_scale * 2.0
         spread[2] = 0.05
-        spread[3] = 0.3 if self.heading is not None else np.pi / 2  # unknown orientation: search it widely
+        spread[3] = 0.3 if known is not None else np.pi / 2  # unknown orientation: search it widely
         self.filter.init(pose, spread, rng)
         self.pose, self.centre = pose, label.centre_m.copy()
         self.visibility = PartVisibility(config.occlusion)
@@ -324,7 +327,7 @@ class PersonTracker:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
-            self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
+            self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
