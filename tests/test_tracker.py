@@ -263,6 +263,33 @@ def test_a_person_started_again_after_a_pause_keeps_the_facing_it_had():
     assert np.isclose(person.pose[3], -1.0)
 
 
+def test_the_torso_yaw_is_searched_only_while_some_limb_is():
+    """A round torso and head show no facing: without a limb the yaw is left as it is."""
+    from occlupose.body import DOF_INDEX, PART_DOFS
+    from occlupose.tracker import active_dofs
+
+    every = np.ones(N_PARTS, bool)
+    assert active_dofs(every).tolist() == list(range(25))
+    torso_and_head = np.zeros(N_PARTS, bool)
+    torso_and_head[[0, 1]] = True  # bent behind a table: arms and legs hidden
+    assert DOF_INDEX["torso_yaw"] == 3
+    assert active_dofs(torso_and_head).tolist() == [0, 1, 2, 4, 5, 6, 7, 8]
+    one_forearm = torso_and_head.copy()
+    one_forearm[3] = True  # one forearm seen: it shows the facing
+    assert active_dofs(one_forearm).tolist() == sorted(list(range(9)) + list(PART_DOFS[3]))
+    # the filter keeps the yaw column as it was, whatever the weights say of it
+    from occlupose.filters import Combined, ParticleFilter
+    from occlupose.tracker import _state_model
+
+    rng = np.random.default_rng(0)
+    particles = ParticleFilter(_state_model(1.0), Combined(30, 2, 0.3))
+    particles.init(np.zeros(25), np.full(25, 0.2), rng)
+    before = particles.particles.copy()
+    estimate = particles.step(lambda x, dofs: -np.abs(x[:, 3]) - np.abs(x[:, 0]), rng, active=active_dofs(torso_and_head))
+    assert np.array_equal(particles.particles[:, 3], before[:, 3]) and not np.array_equal(particles.particles[:, 0], before[:, 0])
+    assert np.isclose(estimate.mean[3], np.arctan2(np.sin(before[:, 3]).mean(), np.cos(before[:, 3]).mean()))
+
+
 def test_a_scaled_body_keeps_its_build_and_from_dimensions_is_its_standing_height():
     for height in (1.3, 1.75, 2.0):
         assert BodyShape.from_dimensions(height).standing_height_m == pytest.approx(height, rel=2e-3)

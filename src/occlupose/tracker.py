@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .body import (SHOULDER_BREADTH_FRACTION, N_DOF, N_PARTS, PART_DOFS, PART_NAMES, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
+from .body import (SHOULDER_BREADTH_FRACTION, DOF_INDEX, N_DOF, N_PARTS, PART_DOFS, PART_NAMES, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS, DOF_LIMITS, BodyShape, forward_kinematics,
                    neutral_pose, part_spheres)
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import STATIC, GridBox, GridConfig
@@ -273,6 +273,18 @@ class _Lost:
     shape: BodyShape
 
 
+def active_dofs(searched: np.ndarray) -> np.ndarray:
+    """The DOFs the filter estimates for the parts ``searched`` ((10,) bool), sorted. Without a limb
+    among them the torso's yaw is left out and keeps its value: the torso is round and the head a
+    round cone, so without a limb nothing in the image shows which way the body faces, and a
+    searched yaw drifts (a person bent behind a table for 3 s came back facing away, left and right
+    swapped; docs/decisions.md, "Restarted facing as before")."""
+    active = np.array(sorted(d for p in np.flatnonzero(searched) for d in PART_DOFS[p]), dtype=np.intp)
+    if not np.asarray(searched)[2:].any():
+        active = active[active != DOF_INDEX["torso_yaw"]]
+    return active
+
+
 class PersonTracker:
     """The body model and its particle filter for one label; ``id`` is the person's (the label's, or
     a lost person's taken up again)."""
@@ -338,7 +350,7 @@ class PersonTracker:
             searched = self._searched_parts(state.visible)
             log_weight = _Scorer(likelihood, self.shape, searched, self.config.pose_prior, self.heading,
                                  self.config.heading_prior, to_cameras, self.config.facing_prior)
-            active = np.array(sorted(d for p in np.flatnonzero(searched) for d in PART_DOFS[p]))
+            active = active_dofs(searched)
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
                 widen[list(PART_DOFS[part])] = self.config.occlusion.widen
