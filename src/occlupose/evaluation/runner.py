@@ -310,6 +310,11 @@ def _resolved(settings, handles_occlusion: bool, legs: str) -> dict:
             "search_hidden_legs": legs if handles_occlusion else None}
 
 
+def _handles_occlusion(config: dict, method) -> bool:
+    """:attr:`TrackerConfig.handles_occlusion` of a stored configuration (a dict)."""
+    return method == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
+
+
 def _legacy_resolved(params: dict) -> dict:
     """``resolved`` for a result stored before params recorded it (occlupose before the survival
     rate and the leg search were configurable): the presets then (every annealed filter at
@@ -322,8 +327,7 @@ def _legacy_resolved(params: dict) -> dict:
         return {}
     overrides = {k: config[k] for k in ("n_particles", "n_layers", "survival")
                  if config.get(k) is not None and hasattr(presets[method], k)}
-    handles = method == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
-    return _resolved(dataclasses.replace(presets[method], **overrides), handles, "never")
+    return _resolved(dataclasses.replace(presets[method], **overrides), _handles_occlusion(config, method), "never")
 
 
 #: Keys of a configuration section added after results were stored, with the value that does what
@@ -342,8 +346,7 @@ def _comparable(params: dict) -> dict:
     if isinstance(likelihood, dict) and likelihood.get("occlusion_aware", False) is None:
         # unset: what it stands for (TrackerConfig.likelihood_params), so a result stored with the
         # value written out matches; results stored before it could be unset hold it written out
-        handles = params.get("method") == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
-        config["likelihood"] = {**likelihood, "occlusion_aware": handles}
+        config["likelihood"] = {**likelihood, "occlusion_aware": _handles_occlusion(config, params.get("method"))}
     for (section, key), value in LATER_KEYS.items():
         if isinstance(config.get(section), dict) and config[section].get(key, value) == value:
             config[section] = {k: v for k, v in config[section].items() if k != key}
