@@ -103,3 +103,49 @@ def test_a_fronto_parallel_wall_has_its_exact_depth():
     centre = out.depth_m[25:35, 35:45]
     np.testing.assert_allclose(centre, 3.5, atol=1e-5)
     assert (out.object_id == 0).all()
+
+
+def _render_every_pixel(camera, prims):
+    """The naive twin of the culling: every primitive tested at every pixel."""
+    from occlupose.sim.render import RenderResult, _render_kernel
+
+    h, w = camera.shape
+    depth, ids, normals = np.empty((h, w), np.float32), np.empty((h, w), np.int32), np.empty((h, w, 3), np.float32)
+    full = lambda n: np.tile(np.array([[0, w - 1, 0, h - 1]], dtype=np.int64), (n, 1))
+    _render_kernel(camera.ray_map, np.asarray(camera.T_world_camera), prims.room, prims.boxes, prims.box_ids, full(len(prims.boxes)),
+                   prims.capsules, prims.capsule_ids, full(len(prims.capsules)), prims.ellipsoids, prims.ellipsoid_ids,
+                   full(len(prims.ellipsoids)), depth, ids, normals)
+    return RenderResult(depth, ids, normals)
+
+
+def _random_primitives(rng, n=12):
+    """Boxes, capsules and ellipsoids anywhere around a camera at the origin area: in front, behind,
+    crossing the camera plane, close and far."""
+    boxes = np.column_stack([rng.uniform(-1, 5, (n, 3)), rng.uniform(0.02, 0.8, (n, 3)), rng.uniform(-np.pi, np.pi, n)])
+    a = rng.uniform(-1, 5, (n, 3))
+    caps = np.column_stack([a, a + rng.normal(0, 0.5, (n, 3)), rng.uniform(0.02, 0.3, n)])
+    rots = []
+    for _ in range(n):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        rots.append(q.reshape(-1))
+    ells = np.column_stack([rng.uniform(-1, 5, (n, 3)), np.array(rots), rng.uniform(0.03, 0.5, (n, 3))])
+    return Primitives.build([-2, -2, -1, 6, 6, 3], boxes, np.arange(1, n + 1), caps, 100 + np.arange(n), ells, 200 + np.arange(n))
+
+
+@pytest.mark.parametrize("distortion", [(0.0,) * 5, (0.4, -2.6, 0.0003, -0.0002, 1.6)])
+def test_culling_drops_no_pixel_that_a_primitive_hits(distortion):
+    """Each primitive is tested only inside its pixel rectangle: the image is bit for bit the one
+    that testing every primitive at every pixel gives, with primitives behind, across and in front
+    of the camera plane, a wide lens and a distorted one."""
+    rng = np.random.default_rng(5)
+    seen = set()
+    for trial in range(6):
+        k = Intrinsics(60.0 if trial % 2 else 140.0, 60.0 if trial % 2 else 140.0, 59.5, 44.5, 120, 90, distortion)
+        camera = Camera.look_at("cam", k, eye=rng.uniform(0.5, 3.5, 3), target=rng.uniform(0.5, 3.5, 3))
+        prims = _random_primitives(rng)
+        fast, slow = render(camera, prims), _render_every_pixel(camera, prims)
+        np.testing.assert_array_equal(fast.object_id, slow.object_id)
+        np.testing.assert_array_equal(fast.depth_m, slow.depth_m)
+        np.testing.assert_array_equal(fast.normal_camera, slow.normal_camera)
+        seen |= set(np.unique(fast.object_id).tolist())
+    assert len(seen) > 20  # the scenes are not empty: many primitives were drawn

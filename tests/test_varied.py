@@ -57,6 +57,24 @@ def test_a_rendered_scene_is_the_same_bytes_twice(scenes, tmp_path):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
+def test_worker_processes_render_the_same_bytes_as_one_process(scenes, tmp_path):
+    from dataclasses import replace
+
+    from occlupose.sim.simulate import simulate_many
+
+    short = [replace(s.scenario, duration_s=0.2) for s in scenes[:2]]
+    one = simulate_many([(sc, tmp_path / "one" / sc.name, {"note.txt": sc.name}) for sc in short], 1, progress=False)
+    two = simulate_many([(sc, tmp_path / "two" / sc.name, {"note.txt": sc.name}) for sc in short], 2, progress=False)
+    assert [p.name for p in two] == [sc.name for sc in short]
+    for a, b in zip(one, two):
+        files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+        assert len(files) > 5 and Path("note.txt") in files
+        for name in files:
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    with pytest.raises(ValueError, match="Expected n_jobs an integer >= 1, got 0"):
+        simulate_many([], 0)
+
+
 def test_the_scenario_file_reads_back_as_the_scene(scenes, tmp_path):
     for scene in scenes:
         path = tmp_path / f"{scene.scenario.name}.toml"
@@ -257,6 +275,7 @@ def test_cli_renders_a_varied_suite_with_its_files(tmp_path, capsys):
     (["--seed", "1.5"], "--seed must be an integer >= 0, got '1.5'"),
     (["--count", "two"], "--count must be an integer >= 1, got 'two'"),
     (["--sensors", "kinect_v1,lidar"], "--sensors: unknown sensor 'lidar' (expected some of: kinect_v1, "),
+    (["--jobs", "0"], "--jobs must be an integer >= 1, got '0'"),
 ])
 def test_cli_rejects_bad_varied_flags_in_one_line(argv, message, tmp_path, capsys):
     assert main(["simulate", "--suite", "varied", str(tmp_path / "out"), *argv]) == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -146,6 +147,14 @@ def _cmd_simulate(args) -> int:
     if args.out is None or (args.suite is None) == (args.scenario is None):
         print("occlupose: usage: occlupose simulate SCENARIO.toml OUT_DIR, or occlupose simulate --suite paper OUT_DIR", file=sys.stderr)
         return 2
+    jobs = args.jobs if args.jobs is not None else str(os.cpu_count() or 1)
+    if not jobs.isdigit() or int(jobs) < 1:
+        print(f"occlupose: --jobs must be an integer >= 1, got {jobs!r}", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.suite is None:
+        print("occlupose: --jobs is for --suite", file=sys.stderr)
+        return 2
+    args.jobs = int(jobs)
     if args.suite == "varied":
         return _simulate_varied(args)
     if args.suite is not None and (args.count is not None or args.seed is not None or args.sensors is not None):
@@ -154,7 +163,7 @@ def _cmd_simulate(args) -> int:
     if args.suite is not None:
         from .sim.suite import render_suite
 
-        done = render_suite(args.suite, Path(args.out), quick=args.quick, progress=not args.quiet, motion_dir=args.motion_dir)
+        done = render_suite(args.suite, Path(args.out), quick=args.quick, progress=not args.quiet, motion_dir=args.motion_dir, jobs=args.jobs)
         print(f"rendered {len(done)} sequences of the {args.suite!r} suite into {args.out}")
         return 0
     scenario = load_scenario(args.scenario)
@@ -184,7 +193,7 @@ def _simulate_varied(args) -> int:
         return bad(f"--sensors: unknown sensor {unknown[0] if unknown else '(none)'!r} (expected some of: {', '.join(SENSOR_PRESETS)})")
     motion_dir = args.motion_dir or default_motion_dir()
     done = render_varied(Path(args.out), int(count), int(seed), quick=args.quick, motion_dir=motion_dir, progress=not args.quiet,
-                         dist=VariedDistribution(sensors=sensors))
+                         dist=VariedDistribution(sensors=sensors), jobs=args.jobs)
     print(f"rendered {len(done)} scenes of the varied suite (seed {seed}) into {args.out}; tags and rejected draws in {Path(args.out) / 'suite.json'}")
     return 0
 
@@ -296,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--seed", default=None, help="varied suite: the seed that fixes the scenes (default 1)")
     simulate.add_argument("--sensors", default=None, help="varied suite: comma-separated sensor presets to draw from (default: all)")
     simulate.add_argument("--motion-dir", default=None, help="folder of the suite's motion files (default: ../shared/data/motion when present)")
+    simulate.add_argument("--jobs", default=None, help="suites: worker processes rendering scenes side by side (default: the number of CPUs)")
     simulate.add_argument("--quiet", action="store_true")
     simulate.set_defaults(func=_cmd_simulate)
     evaluate = sub.add_parser("evaluate", help="track sequences with ground truth with several methods and runs and "

@@ -8,8 +8,11 @@ Primitives, all in world metres:
 * ellipsoids (head, chest, pelvis, hands, feet): centre, rotation (columns = axes), radii.
 
 Each primitive carries an integer object ID (0 is the room). The image is rendered by culling: each
-primitive's bounding sphere is projected to a pixel rectangle, and only the rays inside it are
-tested, so the cost is about one test per pixel for the room plus the pixels each object covers.
+primitive's exact range of normalised image coordinates (x/z, y/z) is found (box corners, the two
+end spheres of a capsule, tangent planes of an ellipsoid), turned into a pixel rectangle through the
+camera's ray map (so lens distortion is included), and only the rays inside it are tested; the cost
+is about one test per pixel for the room plus the pixels of each object's rectangle. The images are
+the same, bit for bit, as testing every primitive at every pixel (tests/test_render.py).
 """
 
 from __future__ import annotations
@@ -238,69 +241,110 @@ def _render_kernel(rays, t_wc, room, boxes, box_ids, box_rect, caps, cap_ids, ca
                 normals[v, u, 0], normals[v, u, 1], normals[v, u, 2] = 0.0, 0.0, -1.0
 
 
-def _rects(camera: Camera, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Pixel rectangles ``(n, 4)`` int64 (u0, u1, v0, v1) covering each bounding sphere; empty when off-screen."""
-    h, w = camera.shape
-    rects = np.empty((len(radii), 4), dtype=np.int64)
-    if len(radii) == 0:
-        return rects
-    k = camera.intrinsics
-    pc = camera.camera_from_world(centres)
-    z = pc[:, 2]
-    margin = 1.15 if k.has_distortion else 1.0
-    for i in range(len(radii)):
-        r = radii[i] * margin
-        if z[i] - r <= 1e-3:  # crosses the camera plane: test the whole image
-            rects[i] = (0, w - 1, 0, h - 1)
-            continue
-        if z[i] < 0:
+def _ray_extents(camera: Camera):
+    """Per pixel column the range of its rays' normalised x, per row the range of their y (the
+    camera's ray map, so lens distortion is included), cached per camera."""
+    key = id(camera)
+    hit = _EXTENTS.get(key)
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    rays = camera.ray_map
+    ext = (rays[..., 0].min(axis=0), rays[..., 0].max(axis=0), rays[..., 1].min(axis=1), rays[..., 1].max(axis=1))
+    if len(_EXTENTS) > 16:
+        _EXTENTS.clear()
+    _EXTENTS[key] = (camera, ext)
+    return ext
+
+
+_EXTENTS: dict = {}
+
+
+def _pixel_rects(camera: Camera, bounds: np.ndarray) -> np.ndarray:
+    """Normalised-coordinate bounds ``(n, 4)`` (x0, x1, y0, y1; infinite where unbounded, NaN for
+    nothing in front of the camera) to pixel rectangles ``(n, 4)`` int64 (u0, u1, v0, v1): every pixel
+    whose ray lies inside the bounds is inside its rectangle (empty rectangle: u0 > u1)."""
+    col_lo, col_hi, row_lo, row_hi = _ray_extents(camera)
+    rects = np.empty((len(bounds), 4), dtype=np.int64)
+    eps = 1e-6  # the ray map is float32
+    for i, (x0, x1, y0, y1) in enumerate(bounds):
+        if np.isnan(x0):
             rects[i] = (1, 0, 1, 0)
             continue
-        u = k.fx * pc[i, 0] / z[i] + k.cx
-        v = k.fy * pc[i, 1] / z[i] + k.cy
-        half = r / np.sqrt(max(z[i] * z[i] - r * r, 1e-9))  # tangent of the sphere's angular radius
-        scale = 1.0 + (abs(pc[i, 0]) + abs(pc[i, 1])) / z[i]  # off-axis stretch, generous
-        du, dv = k.fx * half * scale * 1.5 + 2, k.fy * half * scale * 1.5 + 2
-        rects[i] = (max(0, int(u - du)), min(w - 1, int(u + du) + 1), max(0, int(v - dv)), min(h - 1, int(v + dv) + 1))
-    return rects
-
-
-def _box_rects(camera: Camera, boxes: np.ndarray, sphere_rects: np.ndarray) -> np.ndarray:
-    """Pixel rectangles of oriented boxes from their 8 projected corners (a box's image lies inside
-    the corners' bounding rectangle), 1 px of margin; the bounding-sphere rectangle where a corner
-    is behind the camera or the lens distorts."""
-    rects = sphere_rects.copy()
-    if len(boxes) == 0 or camera.intrinsics.has_distortion:
-        return rects
-    h, w = camera.shape
-    k = camera.intrinsics
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-    c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
-    local = signs[None, :, :] * boxes[:, None, 3:6]  # (n, 8, 3)
-    world = np.stack([boxes[:, None, 0] + c[:, None] * local[..., 0] - s[:, None] * local[..., 1],
-                      boxes[:, None, 1] + s[:, None] * local[..., 0] + c[:, None] * local[..., 1],
-                      boxes[:, None, 2] + local[..., 2]], axis=-1)
-    pc = camera.camera_from_world(world.reshape(-1, 3)).reshape(-1, 8, 3)
-    z = pc[..., 2]
-    ok = (z > 1e-3).all(axis=1)
-    zs = np.where(z > 1e-3, z, 1.0)
-    u, v = k.fx * pc[..., 0] / zs + k.cx, k.fy * pc[..., 1] / zs + k.cy
-    for i in np.flatnonzero(ok):
-        u0, u1, v0, v1 = np.floor(u[i].min()) - 1, np.ceil(u[i].max()) + 1, np.floor(v[i].min()) - 1, np.ceil(v[i].max()) + 1
-        if u1 < 0 or v1 < 0 or u0 > w - 1 or v0 > h - 1:
+        cols = np.flatnonzero((col_hi >= x0 - eps) & (col_lo <= x1 + eps))
+        rows = np.flatnonzero((row_hi >= y0 - eps) & (row_lo <= y1 + eps))
+        if len(cols) == 0 or len(rows) == 0:
             rects[i] = (1, 0, 1, 0)
         else:
-            rects[i] = (max(0, int(u0)), min(w - 1, int(u1)), max(0, int(v0)), min(h - 1, int(v1)))
+            rects[i] = (cols[0], cols[-1], rows[0], rows[-1])
     return rects
 
 
-def _bounding_spheres(prims: Primitives):
+def _ellipsoid_bounds(centres: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+    """Exact range of x/z and y/z over ellipsoids ``{c + M s : |s| <= 1}`` in camera coordinates
+    (``centres (n, 3)``, ``shapes (n, 3, 3)``): the planes through the camera's y (x) axis tangent to
+    the ellipsoid, a quadratic in the slope. Unbounded where the ellipsoid reaches the camera plane,
+    NaN where it lies wholly behind it."""
+    out = np.full((len(centres), 4), np.nan)
+    if len(centres) == 0:
+        return out
+    cz = centres[:, 2]
+    b = shapes[:, 2, :]
+    bb = np.einsum("ij,ij->i", b, b)
+    front = cz * cz - bb  # > 0: the whole ellipsoid on one side of the camera plane
+    for axis in range(2):
+        a = shapes[:, axis, :]
+        ca = centres[:, axis]
+        big_a = front
+        big_b = ca * cz - np.einsum("ij,ij->i", a, b)
+        big_c = ca * ca - np.einsum("ij,ij->i", a, a)
+        disc = np.sqrt(np.maximum(big_b * big_b - big_a * big_c, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo, hi = (big_b - disc) / big_a, (big_b + disc) / big_a
+        crossing = big_a <= 1e-9
+        out[:, 2 * axis] = np.where(crossing, -np.inf, lo)
+        out[:, 2 * axis + 1] = np.where(crossing, np.inf, hi)
+    out[(front > 1e-9) & (cz < 0)] = np.nan
+    return out
+
+
+def _union(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    out = np.empty_like(first)
+    for k in range(4):
+        pick = np.fmin if k % 2 == 0 else np.fmax  # NaN (behind the camera) gives way to the other
+        out[:, k] = pick(first[:, k], second[:, k])
+    return out
+
+
+def _primitive_rects(camera: Camera, prims: Primitives):
+    """Pixel rectangles of every box, capsule and ellipsoid: the exact normalised-coordinate bounds of
+    the primitive (boxes: their corners; capsules: the union of the two end spheres, whose convex hull
+    they are; ellipsoids: tangent planes), through the ray map to pixels. x/z and y/z are
+    linear-fractional, so over a convex body they are extreme where its hull's extreme points are."""
+    rot = camera.T_camera_world[:3, :3]
     b = prims.boxes
-    box_c, box_r = b[:, :3], np.linalg.norm(b[:, 3:6], axis=1)
-    c = prims.capsules
-    cap_c, cap_r = 0.5 * (c[:, :3] + c[:, 3:6]), 0.5 * np.linalg.norm(c[:, 3:6] - c[:, :3], axis=1) + c[:, 6]
+    if len(b):
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        c, s = np.cos(b[:, 6]), np.sin(b[:, 6])
+        local = signs[None, :, :] * b[:, None, 3:6]  # (n, 8, 3)
+        world = np.stack([b[:, None, 0] + c[:, None] * local[..., 0] - s[:, None] * local[..., 1],
+                          b[:, None, 1] + s[:, None] * local[..., 0] + c[:, None] * local[..., 1],
+                          b[:, None, 2] + local[..., 2]], axis=-1)
+        pc = camera.camera_from_world(world.reshape(-1, 3)).reshape(-1, 8, 3)
+        z = pc[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = pc[..., 0] / z, pc[..., 1] / z
+        box_bounds = np.stack([x.min(axis=1), x.max(axis=1), y.min(axis=1), y.max(axis=1)], axis=1)
+        box_bounds[(z <= 1e-9).any(axis=1)] = (-np.inf, np.inf, -np.inf, np.inf)
+        box_bounds[(z <= 1e-9).all(axis=1)] = np.nan
+    else:
+        box_bounds = np.zeros((0, 4))
+    cap = prims.capsules
+    eye = np.eye(3)[None]
+    ends = [_ellipsoid_bounds(camera.camera_from_world(cap[:, k:k + 3]), eye * cap[:, 6, None, None]) for k in (0, 3)]
     e = prims.ellipsoids
-    return (box_c, box_r), (cap_c, cap_r), (e[:, :3], e[:, 12:15].max(axis=1) if len(e) else np.zeros(0))
+    shapes = rot[None] @ (e[:, 3:12].reshape(-1, 3, 3) * e[:, None, 12:15])  # R_cw R_e diag(r)
+    ell_bounds = _ellipsoid_bounds(camera.camera_from_world(e[:, :3]), shapes)
+    return _pixel_rects(camera, box_bounds), _pixel_rects(camera, _union(*ends)), _pixel_rects(camera, ell_bounds)
 
 
 def render(camera: Camera, prims: Primitives) -> RenderResult:
@@ -309,8 +353,8 @@ def render(camera: Camera, prims: Primitives) -> RenderResult:
     depth = np.empty((h, w), dtype=np.float32)
     ids = np.empty((h, w), dtype=np.int32)
     normals = np.empty((h, w, 3), dtype=np.float32)
-    (bc, br), (cc, cr), (ec, er) = _bounding_spheres(prims)
-    _render_kernel(camera.ray_map, np.asarray(camera.T_world_camera), prims.room, prims.boxes, prims.box_ids,
-                   _box_rects(camera, prims.boxes, _rects(camera, bc, br)), prims.capsules, prims.capsule_ids, _rects(camera, cc, cr),
-                   prims.ellipsoids, prims.ellipsoid_ids, _rects(camera, ec, er), depth, ids, normals)
+    box_rect, cap_rect, ell_rect = _primitive_rects(camera, prims)
+    _render_kernel(camera.ray_map, np.asarray(camera.T_world_camera), prims.room, prims.boxes, prims.box_ids, box_rect,
+                   prims.capsules, prims.capsule_ids, cap_rect, prims.ellipsoids, prims.ellipsoid_ids, ell_rect,
+                   depth, ids, normals)
     return RenderResult(depth, ids, normals)

@@ -27,7 +27,7 @@ from .render import Primitives, render
 from .scenario import Scenario, ScenarioError, Segment
 from .skeleton import SIM_JOINTS, BodyDimensions, Motion, pelvis_of
 
-__all__ = ["Simulation", "simulate", "build_cameras", "render_room", "person_track", "seat_placement", "segment_motion", "BLEND_S"]
+__all__ = ["Simulation", "simulate", "simulate_many", "build_cameras", "render_room", "person_track", "seat_placement", "segment_motion", "BLEND_S"]
 
 #: Cross-fade between consecutive segments of a person (seconds).
 BLEND_S = 0.4
@@ -299,3 +299,42 @@ def simulate(scenario: Scenario, out_dir, progress: bool = True, max_frames: int
         _write_visibility(out / "groundtruth" / "joint_visibility.csv", sim, visible[..., :N_JOINTS])
         _atomic_write_text(out / "scenario.json", json.dumps(asdict(scenario), indent=1, default=str) + "\n")
     return out
+
+
+def _simulate_job(job) -> str:
+    """One scene in a worker process, with one numba thread (the images do not depend on it)."""
+    import numba
+
+    scenario, out_dir, extra = job
+    numba.set_num_threads(1)
+    folder = simulate(scenario, out_dir, progress=False)
+    for name, text in extra.items():
+        _atomic_write_text(folder / name, text)
+    return str(folder)
+
+
+def simulate_many(jobs, n_jobs: int = 1, progress: bool = True) -> list[Path]:
+    """Render several scenes: ``jobs`` is a list of ``(scenario, out_dir, {file name: text})`` (the
+    texts are written into the sequence folder next to it, e.g. ``scenario.toml``). With
+    ``n_jobs > 1`` the scenes are rendered by that many worker processes, one scene each at a time;
+    every scene's files are the same whatever ``n_jobs``. Returns the folders, in the order given."""
+    jobs = [(scenario, Path(out_dir), dict(extra)) for scenario, out_dir, extra in jobs]
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+        raise ValueError(f"Expected n_jobs an integer >= 1, got {n_jobs!r}")
+    if n_jobs == 1 or len(jobs) <= 1:
+        folders = []
+        for scenario, out_dir, extra in jobs:
+            folder = simulate(scenario, out_dir, progress=progress)
+            for name, text in extra.items():
+                _atomic_write_text(folder / name, text)
+            folders.append(folder)
+        return folders
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(min(int(n_jobs), len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_simulate_job, job) for job in jobs]
+        folders = []
+        for future in tqdm(futures, desc="simulating", disable=not progress, unit="scene"):
+            folders.append(Path(future.result()))
+    return folders

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .scenario import Scenario, Segment, parse_scenario
-from .simulate import Simulation, _placement, segment_motion, simulate
+from .simulate import Simulation, _placement, segment_motion, simulate_many
 from .skeleton import BodyDimensions, facing_of, pelvis_of
 
 __all__ = ["Choreography", "SEQUENCES", "suite_scenarios", "render_suite", "suite_pictures", "default_motion_dir"]
@@ -351,12 +351,10 @@ def suite_pictures(out_dir, name: str = "paper", motion_dir=None) -> list[Path]:
     return written
 
 
-def render_suite(name: str, out_dir: Path, quick: bool = False, progress: bool = True, motion_dir=None, only=None) -> list[Path]:
-    """Render every sequence of a suite into ``out_dir/<sequence name>``; returns the folders."""
+def render_suite(name: str, out_dir: Path, quick: bool = False, progress: bool = True, motion_dir=None, only=None,
+                 jobs: int = 1) -> list[Path]:
+    """Render every sequence of a suite into ``out_dir/<sequence name>`` (``jobs`` worker processes
+    side by side; the files do not depend on it); returns the folders."""
     out_dir = Path(out_dir)
-    done = []
-    for scenario in suite_scenarios(name, quick, motion_dir):
-        if only is not None and scenario.name not in only:
-            continue
-        done.append(simulate(scenario, out_dir / scenario.name, progress=progress))
-    return done
+    chosen = [s for s in suite_scenarios(name, quick, motion_dir) if only is None or s.name in only]
+    return simulate_many([(s, out_dir / s.name, {}) for s in chosen], jobs, progress)

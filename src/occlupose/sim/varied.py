@@ -703,18 +703,16 @@ def scenario_toml(scene: DrawnScene) -> str:
 def render_varied(out_dir, count: int, seed: int, quick: bool = False, motion_dir=None, progress: bool = True,
                   dist: VariedDistribution = VariedDistribution(), jobs: int = 1) -> list[Path]:
     """Draw and render the varied suite into ``out_dir/<scene>`` (each with its ``scenario.toml``), and
-    ``out_dir/suite.json`` (the distribution, every scene's tags and the rejected draws)."""
-    from .simulate import simulate
+    ``out_dir/suite.json`` (the distribution, every scene's tags and the rejected draws). ``jobs``:
+    worker processes rendering scenes side by side (the files do not depend on it)."""
+    from .simulate import simulate_many
     from ..io.sequence import _atomic_write_text
 
     out = Path(out_dir)
     scenes = varied_scenes(count, seed, quick, motion_dir, dist)
     out.mkdir(parents=True, exist_ok=True)
-    folders = []
-    for scene in scenes:
-        folder = simulate(scene.scenario, out / scene.scenario.name, progress=progress)
-        _atomic_write_text(folder / "scenario.toml", scenario_toml(scene))
-        folders.append(folder)
+    folders = simulate_many([(s.scenario, out / s.scenario.name, {"scenario.toml": scenario_toml(s)}) for s in scenes],
+                            jobs, progress)
     reasons: dict[str, int] = {}
     for scene in scenes:
         for _, reason in scene.rejected:
