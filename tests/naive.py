@@ -27,16 +27,20 @@ def observation(eps, d, obs, res):
     return f, code
 
 
-def grid_update(q, box, cameras, depths, config, seen=None, previous_state=None):
+def grid_update(q, box, cameras, depths, config, seen=None, previous_state=None, blank=None):
     """Dense NumPy forward step Q_t = Q_{t-1}^T A B_t for every cell; returns (q, state, vis, vis_per_camera).
 
     ``seen`` (shape) bool, updated in place: a cell no camera has seen yet keeps its posterior and
-    its ``previous_state`` (None: every cell counts as seen)."""
+    its ``previous_state`` (None: every cell counts as seen). ``blank`` (shape) int, updated in place
+    (with ``seen``): per unseen cell, frames in which a camera's pixel of it read nothing (254 at
+    most), 255 once a surface hid it; a cell first seen after ``config.far_after_frames`` such
+    frames, never hidden, is updated from the stationary mix of A instead of its posterior."""
     shape = box.shape
     centres = box.cell_centres(np.indices(shape).reshape(3, -1).T)
     n = centres.shape[0]
     like_occ, like_emp = np.ones(n), np.ones(n)
     codes = []
+    no_reading = np.zeros(n, dtype=bool)
     for camera, depth in zip(cameras, depths):
         f = np.full(n, config.observation.f_unknown)
         code = np.full(n, UNKNOWN, dtype=np.uint8)
@@ -49,18 +53,31 @@ def grid_update(q, box, cameras, depths, config, seen=None, previous_state=None)
         idx = np.flatnonzero(ok)[inside]
         d = depth[vi[inside].astype(int), ui[inside].astype(int)].astype(np.float64)
         reading = d > 0
+        no_reading[idx[~reading]] = True
         idx, d = idx[reading], d[reading]
         f[idx], code[idx] = observation(d - z[idx], d, config.observation, box.resolution_m)
         like_occ *= f
         like_emp *= 1 - f
         codes.append(code.reshape(shape))
-    predicted = q.reshape(-1, 3).astype(np.float64) @ config.hmm.transition_matrix
+    codes = np.stack(codes)
+    vis = np.where((codes == VISIBLE).any(0), VISIBLE, np.where((codes == HIDDEN).any(0), HIDDEN, UNKNOWN)).astype(np.uint8)
+    prior = q.reshape(-1, 3).astype(np.float64)
+    if blank is not None:
+        flat = blank.reshape(-1)
+        unseen = ~seen.reshape(-1)
+        first = unseen & (vis.reshape(-1) == VISIBLE)
+        if config.far_after_frames > 0:
+            prior[first & (flat != 255) & (flat >= config.far_after_frames)] = config.hmm.stationary
+        still = unseen & ~first
+        hidden = still & (vis.reshape(-1) == HIDDEN)
+        counted = still & ~hidden & no_reading & (flat < 254)
+        flat[hidden] = 255
+        flat[counted] += 1
+    predicted = prior @ config.hmm.transition_matrix
     new = predicted * np.stack([like_occ, like_occ, like_emp], axis=1)
     new = np.maximum(new, config.floor)
     new /= new.sum(axis=1, keepdims=True)
     state = np.array([STATIC, MOVING, EMPTY], dtype=np.uint8)[np.argmax(new, axis=1)]
-    codes = np.stack(codes)
-    vis = np.where((codes == VISIBLE).any(0), VISIBLE, np.where((codes == HIDDEN).any(0), HIDDEN, UNKNOWN)).astype(np.uint8)
     if seen is not None:
         seen |= vis == VISIBLE
         keep = ~seen.ravel()

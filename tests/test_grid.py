@@ -169,6 +169,61 @@ def test_background_revealed_after_being_hidden_since_the_start_is_static_at_onc
     assert grid.state[wall] == STATIC
 
 
+def test_a_person_walking_in_front_of_nothing_read_is_moving_at_once():
+    """The wall is beyond the sensor's range: the pixels read nothing. A person who walks in is the
+    first surface ever seen in those cells, and is MOVING from the first frame (not background);
+    where a wall was read from the start, a thing seen there in the first frame is STATIC."""
+    grid = corridor_grid()
+    nothing = np.zeros(SMALL.shape, np.float32)
+    nothing[:, 38:] = WALL_M  # the right of the image reads a wall from the start
+    grid.update(nothing)
+    for _ in range(GridConfig().far_after_frames):
+        grid.update(nothing)
+    person = cell_at(grid, (2.0, 0.0, 1.0))
+    grid.update(with_patch(nothing, 2.0))
+    assert grid.state[person] == MOVING
+    for _ in range(5):
+        grid.update(with_patch(nothing, 2.0))
+        assert grid.state[person] == MOVING
+    assert grid.state[cell_at(grid, (WALL_M, -0.45, 1.0))] == STATIC
+
+
+def test_nothing_read_for_fewer_frames_than_far_after_frames_is_dropout_not_far():
+    """A pixel that misses a few readings (dropout) is not far space: first seen occupied, STATIC."""
+    grid = corridor_grid()
+    holes = with_patch(wall_depth(), 0.0)
+    for _ in range(GridConfig().far_after_frames - 1):
+        grid.update(holes)
+    grid.update(wall_depth())
+    assert grid.state[cell_at(grid, (WALL_M, 0.0, 1.0))] == STATIC
+    off = corridor_grid(GridConfig(far_after_frames=0))  # 0: off, every first sight keeps the prior
+    for _ in range(40):
+        off.update(np.zeros(SMALL.shape, np.float32))
+    off.update(with_patch(np.zeros(SMALL.shape, np.float32), 2.0))
+    assert off.state[cell_at(off, (2.0, 0.0, 1.0))] == STATIC
+
+
+def test_a_wall_uncovered_after_nothing_was_read_beside_it_but_a_person_hid_it_is_static():
+    """A person stands in the first frame in front of a wall; the wall's pixels around the person read
+    nothing for a while (dropout, shadow), then the person leaves: the cells behind were hidden,
+    not unread, and come out STATIC (no phantom where someone stood at the start)."""
+    grid = corridor_grid()
+    wall = cell_at(grid, (WALL_M, 0.0, 1.0))
+    standing = with_patch(np.zeros(SMALL.shape, np.float32), 2.0)
+    for _ in range(100):
+        grid.update(standing)
+    assert grid.visibility[wall] == HIDDEN
+    grid.update(wall_depth())
+    assert grid.state[wall] == STATIC
+
+
+def test_bad_far_after_frames():
+    for value in (-1, 255, 1.5, True):
+        with pytest.raises(ValueError, match="far_after_frames an integer from 0 to 254"):
+            GridConfig(far_after_frames=value)
+    np.testing.assert_allclose(HMMParams().stationary, [0.0, 0.2, 0.8], atol=1e-9)
+
+
 def test_a_cell_a_person_walks_through_becomes_moving_then_empty():
     grid = corridor_grid()
     cell = cell_at(grid, (2.0, 0.0, 1.0))
@@ -299,8 +354,10 @@ def test_a_cell_hidden_from_one_camera_but_seen_by_another_is_visible():
 
 
 # ------------------------------------------------------------------ the kernel against its naive twin
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_kernel_matches_the_dense_numpy_twin(seed):
+@pytest.mark.parametrize("seed, far_after", [(0, 15), (1, 15), (2, 15), (3, 2), (4, 3), (5, 0)])
+def test_kernel_matches_the_dense_numpy_twin(seed, far_after):
+    """Random cameras and depth images with holes; for ``far_after`` 2-3, blocks of pixels that read
+    nothing for the first frames, so cells are first seen after reading nothing, or after being hidden."""
     rng = np.random.default_rng(seed)
     cams = []
     for c in range(rng.integers(1, 3) + (seed == 2)):
@@ -309,21 +366,30 @@ def test_kernel_matches_the_dense_numpy_twin(seed):
         eye = rng.uniform([-1, -3, 0.5], [1, -2, 2.5])
         cams.append(Camera.look_at(f"c{c}", k, eye=eye, target=rng.uniform([-0.5, 0, 0.5], [0.5, 1, 1.5])))
     box = GridBox((-1.0, -0.7, 0.2), (1.0, 1.3, 1.8), 0.1)
-    config = GridConfig()
+    config = GridConfig(far_after_frames=far_after)
     grid = OccupancyGrid(box, cams, config)
     q = np.full(box.shape + (3,), 1 / 3)
     seen, state = np.zeros(box.shape, bool), np.asarray(grid.state).copy()
-    for _ in range(4):
-        depths = [np.where(rng.random(c.shape) < 0.1, 0.0, rng.uniform(1.0, 5.0, c.shape)).astype(np.float32) for c in cams]
+    blank = np.zeros(box.shape, np.int64)
+    for frame in range(8):
+        depths = []
+        for c in cams:
+            d = np.where(rng.random(c.shape) < 0.1, 0.0, rng.uniform(1.0, 5.0, c.shape)).astype(np.float32)
+            if frame < 5:
+                d[:, : 8 * (frame + 1)] = 0.0  # nothing read on the left, less of it every frame
+            depths.append(d)
         grid.update(depths)
-        q, state, vis, codes = naive.grid_update(q, box, cams, depths, config, seen, state)
+        q, state, vis, codes = naive.grid_update(q, box, cams, depths, config, seen, state, blank)
         np.testing.assert_allclose(grid.posterior, q, rtol=2e-4, atol=1e-6)
         q = grid.posterior.astype(np.float64)  # keep the two in lock-step despite float32 storage
         assert (grid.state != state).mean() < 1e-3
         np.testing.assert_array_equal(grid.visibility, vis)
+        np.testing.assert_array_equal(grid._blank[~seen], blank[~seen])
         for c, camera in enumerate(cams):
             np.testing.assert_array_equal(grid.visibility_of(camera.name), codes[c])
     assert grid.moving_count == int((grid.state == MOVING).sum())
+    if far_after in (2, 3):
+        assert (seen & (blank >= far_after) & (blank < 255)).any() and (seen & (blank == 255)).any()  # both paths were taken
 
 
 @pytest.mark.parametrize("seed", range(4))

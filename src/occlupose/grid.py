@@ -47,6 +47,8 @@ __all__ = [
 STATIC, MOVING, EMPTY = 0, 1, 2
 #: Per-cell visibility codes.
 UNKNOWN, VISIBLE, HIDDEN = 0, 1, 2
+#: ``blank`` of a cell never seen that a measured surface has hidden (see GridConfig.far_after_frames).
+BLANK_HIDDEN = 255
 
 
 def _vector3(value, what: str) -> tuple[float, float, float]:
@@ -125,6 +127,13 @@ class HMMParams:
         a, b, g, p = self.alpha, self.beta, self.gamma, self.psi
         return np.array([[1.0 - a, 0.0, a], [p, 1.0 - g - p, g], [0.0, b, 1.0 - b]])
 
+    @property
+    def stationary(self) -> np.ndarray:
+        """The stationary distribution of A over (O, M, E): where a cell goes with no evidence at all."""
+        values, vectors = np.linalg.eig(self.transition_matrix.T)
+        pi = np.abs(np.real(vectors[:, np.argmin(np.abs(values - 1.0))]))
+        return pi / pi.sum()
+
 
 @dataclass(frozen=True)
 class ObservationParams:
@@ -173,16 +182,27 @@ class GridConfig:
 
     ``floor`` keeps every probability above a tiny value so that hours of frames never produce
     denormals or zeros (both are slow, and zero would make a state unreachable).
+
+    ``far_after_frames``: a cell that no camera has seen yet keeps ``initial`` (anything occupied when
+    first seen is then STATIC: the background needs no learning), except a cell whose pixel read
+    nothing in at least this many frames before it was first seen, and that no measured surface ever
+    hid: nothing was within the sensor's range along its ray, so it starts from where the paper's
+    update takes a never-observed cell, the stationary mix of A (E 0.8, M 0.2), and a person walking
+    into it is MOVING at once (docs/decisions.md, "Never-seen space"). 0 turns this off.
     """
 
     hmm: HMMParams = field(default_factory=HMMParams)
     observation: ObservationParams = field(default_factory=ObservationParams)
     floor: float = 1e-30
     initial: tuple[float, float, float] = (1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0)
+    far_after_frames: int = 15
 
     def __post_init__(self):
         if not 0.0 < self.floor < 1e-6:
             raise ValueError(f"Expected floor between 0 and 1e-6, got {self.floor!r}")
+        value = self.far_after_frames
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < BLANK_HIDDEN:
+            raise ValueError(f"Expected far_after_frames an integer from 0 to {BLANK_HIDDEN - 1} (frames; 0: off), got {value!r}")
         initial = np.asarray(self.initial, dtype=np.float64)
         if initial.shape != (3,) or (initial < 0).any() or abs(initial.sum() - 1.0) > 1e-6:
             raise ValueError(f"Expected initial as 3 probabilities (O, M, E) summing to 1, got {self.initial!r}")
@@ -199,13 +219,17 @@ def pack_cameras(cameras) -> np.ndarray:
 
 
 @njit_parallel
-def _update_kernel(q, state, seen, vis_cam, vis, origin, res, cams, sizes, depths, trans, obs, floor, m_stats):
+def _update_kernel(q, state, seen, blank, vis_cam, vis, origin, res, cams, sizes, depths, trans, obs, floor, m_stats,
+                   blank_frames, far_prior):
     """One forward step of every cell's HMM; see the module docstring. Also fills ``m_stats``.
 
     q : (nx, ny, nz, 3) float32, updated in place; state, vis : (nx, ny, nz) uint8;
     vis_cam : (n_cam, nx, ny, nz) uint8; cams : (n_cam, 21); sizes : (n_cam, 2) int64 (W, H);
     depths : (n_cam, H, W) float32 metres; trans : (3, 3); obs : (9,); m_stats : (nx, 5) int64
-    (count of M cells, min y, max y, min z, max z) per x slab.
+    (count of M cells, min y, max y, min z, max z) per x slab. ``blank`` (nx, ny, nz) uint8, for cells
+    never seen: frames in which some camera's pixel of the cell read nothing (254 at most), or
+    BLANK_HIDDEN once a measured surface was in front of it; a cell first seen after ``blank_frames``
+    (> 0) such frames, never hidden, starts from ``far_prior`` instead of its prior.
     """
     nx, ny, nz = state.shape
     n_cam = cams.shape[0]
@@ -235,6 +259,7 @@ def _update_kernel(q, state, seen, vis_cam, vis, origin, res, cams, sizes, depth
                 like_emp = 1.0
                 any_visible = False
                 any_hidden = False
+                any_blank = False
                 for c in range(n_cam):
                     step = iz * res
                     x = base[c, 0] + cams[c, 2] * step
@@ -257,6 +282,7 @@ def _update_kernel(q, state, seen, vis_cam, vis, origin, res, cams, sizes, depth
                         v = cams[c, 13] * yn + cams[c, 15] + 0.5
                         if u >= 0.0 and v >= 0.0 and u < sizes[c, 0] and v < sizes[c, 1]:
                             d = depths[c, int(v), int(u)]
+                            any_blank = any_blank or d <= 0.0
                             if d > 0.0:
                                 eps = d - z
                                 sigma = na + nb * (d - nz0) * (d - nz0)
@@ -280,13 +306,20 @@ def _update_kernel(q, state, seen, vis_cam, vis, origin, res, cams, sizes, depth
                     like_emp *= 1.0 - f
                 if n_cam > 1:
                     vis[ix, iy, iz] = VISIBLE if any_visible else (HIDDEN if any_hidden else UNKNOWN)
-                if seen[ix, iy, iz] == 0:
-                    if not any_visible:
-                        continue  # never observed yet: keep the prior (there is nothing to forget)
-                    seen[ix, iy, iz] = 1
                 po = q[ix, iy, iz, 0]
                 pm = q[ix, iy, iz, 1]
                 pe = q[ix, iy, iz, 2]
+                if seen[ix, iy, iz] == 0:
+                    b = blank[ix, iy, iz]
+                    if not any_visible:  # never observed yet: keep the prior (there is nothing to forget)
+                        if any_hidden:
+                            blank[ix, iy, iz] = BLANK_HIDDEN
+                        elif any_blank and b < BLANK_HIDDEN - 1:
+                            blank[ix, iy, iz] = b + 1
+                        continue
+                    seen[ix, iy, iz] = 1
+                    if blank_frames > 0 and b != BLANK_HIDDEN and b >= blank_frames:
+                        po, pm, pe = far_prior[0], far_prior[1], far_prior[2]  # its rays read nothing: far space
                 no = max((po * a00 + pm * a10) * like_occ, floor)
                 nm = max((pm * a11 + pe * a21) * like_occ, floor)
                 ne = max((po * a02 + pm * a12 + pe * a22) * like_emp, floor)
@@ -365,6 +398,7 @@ class OccupancyGrid:
         self._q = np.empty(shape + (3,), dtype=np.float32)
         self._q[...] = np.asarray(config.initial, dtype=np.float32)
         self._seen = np.zeros(shape, dtype=np.uint8)  # 1 once any camera has seen the cell
+        self._blank = np.zeros(shape, dtype=np.uint8)  # before that: frames read as nothing, or BLANK_HIDDEN
         self._state = np.full(shape, EMPTY, dtype=np.uint8)
         self._vis_cam = np.zeros((len(cameras),) + shape, dtype=np.uint8)
         # With one camera the combined visibility is that camera's: the kernel skips the copy.
@@ -377,6 +411,7 @@ class OccupancyGrid:
         self._depths = np.zeros((len(cameras), h, w), dtype=np.float32) if len(cameras) > 1 else None
         self._origin = np.asarray(box.min_m, dtype=np.float64)
         self._trans = config.hmm.transition_matrix
+        self._far_prior = config.hmm.stationary
         self._obs = config.observation.as_array(box.resolution_m)
         self.frames_seen = 0
 
@@ -393,8 +428,9 @@ class OccupancyGrid:
             for c, (camera, image) in enumerate(zip(self.cameras, images)):
                 h, w = camera.shape
                 depths[c, :h, :w] = image
-        _update_kernel(self._q, self._state, self._seen, self._vis_cam, self._vis, self._origin, self.box.resolution_m,
-                       self._cams, self._sizes, depths, self._trans, self._obs, self.config.floor, self._m_stats)
+        _update_kernel(self._q, self._state, self._seen, self._blank, self._vis_cam, self._vis, self._origin, self.box.resolution_m,
+                       self._cams, self._sizes, depths, self._trans, self._obs, self.config.floor, self._m_stats,
+                       int(self.config.far_after_frames), self._far_prior)
         self.frames_seen += 1
 
     def _images_in_camera_order(self, depth_m) -> list[np.ndarray]:

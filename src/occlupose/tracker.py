@@ -32,6 +32,9 @@ LIMB_DOFS = np.arange(6, N_DOF)
 ARM_WIDTH_M = 0.05
 #: Frames facing more than 120 degrees away from the walking direction before the body is turned round.
 TURNED_FRAMES = 5
+#: Our addition: a body whose pelvis stays outside its label's box (widened by the torso's radius)
+#: for this long is started again from the label (seconds).
+ASTRAY_S = 1.0
 #: Frames of label observations kept (the top's range over them tells sitting down from walking).
 HISTORY_FRAMES = 15
 #: Frames of label centres used to tell a walking direction.
@@ -290,10 +293,12 @@ class PersonTracker:
     a lost person's taken up again)."""
 
     def __init__(self, label: Label, cameras, config: TrackerConfig, rng: np.random.Generator, heading: float | None,
-                 shape: BodyShape, surface: np.ndarray | None):
+                 shape: BodyShape, surface: np.ndarray | None, fps: float = 30.0):
         """heading : walking direction (yaw, rad) or None; shape : the body (see :meth:`Tracker._body`);
-        surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None."""
+        surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None;
+        fps : the recording's frame rate (for :data:`ASTRAY_S`)."""
         self.id, self.config, self.cameras = label.id, config, cameras
+        self.astray_after_frames = max(1, int(round(ASTRAY_S * fps)))
         self.last_seen_s = 0.0
         self._tops: list[float] = []  # the label's top over the estimated head, recent frames (see grow)
         self.heading, self.shape = heading, shape
@@ -303,7 +308,7 @@ class PersonTracker:
         """Place a standing pose at the label, facing where it walks, else ``facing`` (the yaw it had
         before it was paused, when it is started again), else the cameras."""
         config, cameras = self.config, self.cameras
-        self.paused_frames = self.turned_frames = 0
+        self.paused_frames = self.turned_frames = self.astray_frames = 0
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
         # the paper starts at the label's centre of mass. The label's cells spread behind the
         # measured surface (the sensor noise bands), and its centre with them; the median measured
@@ -366,11 +371,23 @@ class PersonTracker:
             self.turned_frames = self.turned_frames + 1 if turned else 0
             if self.turned_frames >= TURNED_FRAMES:
                 self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
+            # our addition: a body that has left its label (it followed a phantom, or a fragment it was
+            # built from) explains someone else's pixels or none; after ASTRAY_S, start again from the label
+            self.astray_frames = self.astray_frames + 1 if self._astray(label) else 0
+            if self.astray_frames > self.astray_after_frames:
+                self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
         else:
             self.confidence = 0.0  # paused: the torso is hidden, nothing is estimated
         body = forward_kinematics(self.pose[None], self.shape)
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
+
+    def _astray(self, label: Label) -> bool:
+        """The pelvis is outside the label's (x, y) box widened by the torso's radius: the body does
+        not stand in the cells it is meant to explain."""
+        margin = float(self.shape.radii()[0, 0])
+        xy = self.pose[:2]
+        return bool(np.any(xy < label.bbox_min_m[:2] - margin) or np.any(xy > label.bbox_max_m[:2] + margin))
 
     def grow(self, label_id: int, labels: LabelFrame, box: GridBox, estimate: PersonEstimate) -> bool:
         """Our addition: a body built from a label that showed less than the person (they were seated,
@@ -491,7 +508,7 @@ class Tracker:
         lost = self._reidentify(label, {other.id for other in labels.labels}, timestamp_s)
         shape = self._body(history) if lost is None else lost.shape
         person = PersonTracker(label, grid.cameras, self.config, self.rng, self._heading(history), shape,
-                               surface_point(grid.cameras, depth_m, labels.masks, label.id))
+                               surface_point(grid.cameras, depth_m, labels.masks, label.id), self.fps)
         if lost is not None:
             person.id = lost.person_id
         return person
