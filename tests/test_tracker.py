@@ -391,3 +391,31 @@ def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would(
     fresh[7, :6] += 0.03  # a particle whose fixed parts no base holds: drawn anew
     np.testing.assert_allclose(scorer(fresh, arm), full(fresh), rtol=1e-12, atol=1e-9)
     assert scorer._bases is not bases
+
+
+@pytest.mark.parametrize("astray_s", [1.0, 1e9])
+def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astray_s, monkeypatch):
+    """A body 1.5 m from its label (it followed a phantom, or the fragment it was built from) is
+    started again from the label once its pelvis has been outside the label's box for ASTRAY_S;
+    with the rule out of reach it stays where it went."""
+    import occlupose.tracker as tracker_module
+
+    monkeypatch.setattr(tracker_module, "ASTRAY_S", astray_s)
+    blob = Blob((-1.0, 0.5), (0.0, 0.5), start_frame=0, end_frame=10, height_m=1.75, radius_m=0.2)
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=60)
+    tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+    frame = 0
+    while not tracker.people and frame < 40:
+        tracker.step(scene.render(frame), frame)
+        frame += 1
+    assert tracker.people, "the blob was never taken for a person"
+    person = next(iter(tracker.people.values()))
+    away = np.array([1.5, 0.0, 0.0])
+    person.pose = person.pose + np.concatenate([away, np.zeros(22)])
+    person.filter.translate((0, 1, 2), away)
+    for f in range(frame, frame + 14):  # 1.4 s at 10 fps
+        estimate = tracker.step(scene.render(f), f)
+    label = tracker.last_labels.labels[0]
+    pelvis = estimate.people[0].pose[:2]
+    inside = np.all(pelvis >= label.bbox_min_m[:2] - 0.3) and np.all(pelvis <= label.bbox_max_m[:2] + 0.3)
+    assert inside == (astray_s < 100)

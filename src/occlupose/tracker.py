@@ -343,7 +343,11 @@ class PersonTracker:
         else:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
-        if self.paused_frames > self.config.reinit_after_frames:  # our addition: lost, start again from the label
+        # our addition: a body that has left its label (it followed a phantom, or the fragment it was
+        # built from) explains someone else's pixels or none, paused or not; after ASTRAY_S, start again
+        self.astray_frames = self.astray_frames + 1 if self._astray(label) else 0
+        if self.paused_frames > self.config.reinit_after_frames or self.astray_frames > self.astray_after_frames:
+            # our addition: lost, start again from the label
             self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
         if not state.paused:
@@ -371,11 +375,7 @@ class PersonTracker:
             self.turned_frames = self.turned_frames + 1 if turned else 0
             if self.turned_frames >= TURNED_FRAMES:
                 self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
-            # our addition: a body that has left its label (it followed a phantom, or a fragment it was
-            # built from) explains someone else's pixels or none; after ASTRAY_S, start again from the label
-            self.astray_frames = self.astray_frames + 1 if self._astray(label) else 0
-            if self.astray_frames > self.astray_after_frames:
-                self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
+
         else:
             self.confidence = 0.0  # paused: the torso is hidden, nothing is estimated
         body = forward_kinematics(self.pose[None], self.shape)
