@@ -43,6 +43,7 @@ COMMENTS = {
                 "n_layers": "annealing layers (0 = the method's paper setting)",
                 "survival": "annealing survival rate ESS/N per layer, APF and OURS (0 = the method's setting)", "min_person_cells": "smallest label taken for a person",
                 "reinit_after_frames": "frames paused before restarting from the label", "hold_still_people": "keep a tracked body's cells moving",
+                "find_still_people": "look for people standing or seated still (static, person-shaped clusters) every second",
                 "occlusion_handling": "estimate only visible parts (default: for ours only)", "pose_prior": "weight of the rest-pose prior on limbs",
                 "heading_prior": "weight of the prior that a walking person faces where they walk",
                 "facing_prior": "weight of the prior that a person not walking faces the cameras, not away",

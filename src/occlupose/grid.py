@@ -455,6 +455,23 @@ class OccupancyGrid:
             images.append(image)
         return images
 
+    def wake(self, cells: np.ndarray) -> int:
+        """Stage 3 -> stage 1: the occupied cells of ``cells`` ((nx, ny, nz) bool) are MOVING from now on
+        (their static mass moves to M), so stage 2 labels them; the tracker's search for still people
+        does this for a person-shaped cluster of static cells. Returns the number of cells woken."""
+        cells = np.asarray(cells)
+        if cells.shape != self.box.shape or cells.dtype != bool:
+            raise ValueError(f"Expected cells a bool array of shape {self.box.shape}, got {cells.dtype} {cells.shape}")
+        q = self._q[cells]
+        occupied = q[:, 0] + q[:, 1] > q[:, 2]
+        fl = np.float32(self.config.floor)
+        q[occupied, 1] += q[occupied, 0] - fl
+        q[occupied, 0] = fl
+        self._q[cells] = q
+        index = tuple(i[occupied] for i in np.nonzero(cells))
+        self._state[index] = MOVING
+        return int(occupied.sum())
+
     def hold_moving(self, centres_m: np.ndarray, radii_m: np.ndarray) -> int:
         """Stage 3 -> stage 1 feedback: occupied cells inside the given spheres stay MOVING.
 

@@ -45,6 +45,13 @@ GROW_RADIUS_M = 0.1
 GROW_MARGIN_M = 0.1
 #: The shortest and the tallest body built from a label (m; Tracker._body, PersonTracker.grow).
 MIN_HEIGHT_M, MAX_HEIGHT_M = 1.3, 2.1
+#: Our addition, still people (see Tracker._seed_still_people): a cluster of static cells above the
+#: floor (the lowest STILL_FLOOR_GAP_M left out) is taken for a person standing or seated still when
+#: it reaches down to within STILL_BOTTOM_M of the floor, its top is between STILL_TOP_M and
+#: MAX_HEIGHT_M (+ a cell and a half), and neither horizontal side is longer than STILL_SIDE_M; a body
+#: built on it is dropped when its median agreement over its first second of frames not paused is
+#: under STILL_AGREEMENT: it does not explain the majority of the pixels of its silhouette and its label's.
+STILL_FLOOR_GAP_M, STILL_BOTTOM_M, STILL_TOP_M, STILL_SIDE_M, STILL_AGREEMENT = 0.1, 0.3, 1.0, 1.0, 0.5
 
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
@@ -80,6 +87,7 @@ class TrackerConfig:
     diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
     reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
     reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
+    find_still_people: bool = True  # look for people standing or seated still (static, person-shaped clusters) every second
 
     def __post_init__(self):
         for name in ("min_person_cells", "reinit_after_frames"):
@@ -298,6 +306,8 @@ class PersonTracker:
         surface : the label's median measured point ``(3,)`` (see :func:`surface_point`) or None;
         fps : the recording's frame rate (for :data:`ASTRAY_S`)."""
         self.id, self.config, self.cameras = label.id, config, cameras
+        self.probation: list | None = None  # agreements over the first second of a body built on a woken cluster
+        self.probation_xy: np.ndarray | None = None
         self.astray_after_frames = max(1, int(round(ASTRAY_S * fps)))
         self.last_seen_s = 0.0
         self._tops: list[float] = []  # the label's top over the estimated head, recent frames (see grow)
@@ -464,6 +474,10 @@ class Tracker:
         self._centres: dict[int, list] = {}  # recent label centres, for the walking direction
         self._lost: dict[int, _Lost] = {}  # people whose label is gone, by person ID (see _reidentify)
         self._labels: LabelFrame | None = None
+        self._frames = 0
+        self._seeds: list = []  # (x, y) centre and time of clusters woken as still people, not yet a person
+        self._not_people: set[int] = set()  # labels of woken clusters a body did not explain
+        self._rejected: list[np.ndarray] = []  # where they were (x, y): not woken again
 
     @property
     def last_labels(self) -> LabelFrame | None:
@@ -480,16 +494,20 @@ class Tracker:
             history = self._centres.setdefault(label.id, [])
             history.append(self._observe(label, grid.cameras, timestamp_s))
             del history[:-HISTORY_FRAMES]
-            if label.id not in self.people and not self._formed(history):
+            if label.id in self._not_people or (label.id not in self.people and not self._formed(history)):
                 continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
             if label.id not in self.people:
                 self.people[label.id] = self._new_person(label, history, grid, depth_m, labels, timestamp_s)
+                self._claim_seed(self.people[label.id], label, timestamp_s)
             person = self.people[label.id]
             person.last_seen_s = timestamp_s
             person.heading = self._heading(history)
             if soft_ok is None and self.config.likelihood.soft_silhouette:
                 soft_ok = {c.name: self._not_background(grid, c, depth_m[c.name]) for c in grid.cameras}
             estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok))
+            if self._reject_seeded(person, label, estimates[-1]):
+                estimates.pop()
+                continue
             if self.config.grow_body and self.config.body_height_m is None:
                 person.grow(label.id, labels, grid.box, estimates[-1])
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
@@ -500,8 +518,87 @@ class Tracker:
             for person in self.people.values():
                 spheres = person.body_spheres()
                 grid.hold_moving(spheres[:, :3], spheres[:, 3] + grid.box.resolution_m)
+        period = max(1, int(round(self.fps)))
+        if self.config.find_still_people and self.config.handles_occlusion and self._frames % period == period // 2:
+            self._seed_still_people(grid, labels, timestamp_s)
+        self._frames += 1
         seconds = {"stage1": seg.stage1_s, "stage2": seg.stage2_s, "stage3": time.perf_counter() - t0}
         return FrameEstimate(index, timestamp_s, tuple(estimates), seconds)
+
+    # ------------------------------------------------------------------ still people (our addition)
+    def _seed_still_people(self, grid, labels: LabelFrame, timestamp_s: float) -> int:
+        """The paper finds people by motion only, so a person standing or seated still from the first
+        frame is background. Every second: the static cells above the floor, away from every label,
+        in connected clusters (26 neighbours); a cluster shaped like a person standing or seated (see
+        the STILL_* constants: it reaches the floor, its top is at a person's height, it is no wider
+        than a person with arms out, it has a person's cells) is woken (its cells turn MOVING) so that
+        stage 2 labels it and a body is built on it (a small label of a few moving cells on the
+        person, a hand, joins it); the body must then explain it
+        (:meth:`_reject_seeded`). Returns the number of clusters woken."""
+        from scipy import ndimage
+
+        box, cfg = grid.box, self.config
+        res, origin = box.resolution_m, np.asarray(box.min_m)
+        k_lo = max(0, int(np.ceil((cfg.floor_z_m + STILL_FLOOR_GAP_M - origin[2]) / res)))
+        k_hi = min(box.shape[2], int(np.floor((cfg.floor_z_m + MAX_HEIGHT_M + 0.3 - origin[2]) / res)))
+        if k_hi <= k_lo:
+            return 0
+        static = np.asarray(grid.state)[:, :, k_lo:k_hi] == STATIC
+        for label in labels.labels:  # a person's label, or one big enough to become one: theirs
+            if label.id not in self.people and label.n_cells < cfg.min_person_cells:
+                continue  # a small label (a still person's hand moving) joins the woken cluster
+            i0 = np.floor((label.bbox_min_m[:2] - 0.3 - origin[:2]) / res).astype(int).clip(0)
+            i1 = np.ceil((label.bbox_max_m[:2] + 0.3 - origin[:2]) / res).astype(int).clip(0)
+            static[i0[0]:i1[0], i0[1]:i1[1]] = False
+        components, n = ndimage.label(static, structure=np.ones((3, 3, 3), dtype=bool))
+        if n == 0:
+            return 0
+        sizes = np.bincount(components.ravel())
+        woken = 0
+        for index, where in enumerate(ndimage.find_objects(components), start=1):
+            if where is None or sizes[index] < cfg.min_person_cells:
+                continue
+            lo = origin + np.array([where[0].start, where[1].start, where[2].start + k_lo]) * res
+            hi = origin + np.array([where[0].stop, where[1].stop, where[2].stop + k_lo]) * res
+            bottom, top, sides = lo[2] - cfg.floor_z_m, hi[2] - cfg.floor_z_m, hi[:2] - lo[:2]
+            if bottom > STILL_BOTTOM_M or not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
+                continue
+            centre = 0.5 * (lo[:2] + hi[:2])
+            if any(np.linalg.norm(centre - spot) < 0.5 for spot in self._rejected):
+                continue
+            cells = np.zeros(box.shape, dtype=bool)
+            cells[:, :, k_lo:k_hi][where] = components[where] == index
+            grid.wake(cells)
+            self._seeds.append((centre, timestamp_s))
+            woken += 1
+        return woken
+
+    def _claim_seed(self, person: "PersonTracker", label: Label, timestamp_s: float) -> None:
+        """A person just formed on a woken cluster is on probation (:meth:`_reject_seeded`)."""
+        self._seeds = [(c, t) for c, t in self._seeds if timestamp_s - t <= 2.0]
+        for k, (centre, _) in enumerate(self._seeds):
+            if np.linalg.norm(label.centre_m[:2] - centre) < 0.5:
+                person.probation = []
+                person.probation_xy = centre
+                del self._seeds[k]
+                return
+
+    def _reject_seeded(self, person: "PersonTracker", label: Label, estimate: PersonEstimate) -> bool:
+        """A body built on a woken cluster that does not explain it as a person over its first second
+        of frames not paused (median agreement under STILL_AGREEMENT: a cupboard, a coat stand) is
+        dropped with its label, and the place is not woken again. Returns whether it was dropped."""
+        if person.probation is None or estimate.paused:  # paused: nothing estimated, nothing to judge
+            return False
+        person.probation.append(estimate.confidence)
+        if len(person.probation) < max(1, int(round(self.fps))):
+            return False
+        keep = float(np.median(person.probation)) >= STILL_AGREEMENT
+        if not keep:
+            self._not_people.add(label.id)
+            self._rejected.append(np.asarray(person.probation_xy))
+            del self.people[label.id]
+        person.probation = None
+        return not keep
 
     def _new_person(self, label: Label, history, grid, depth_m, labels: LabelFrame, timestamp_s: float) -> "PersonTracker":
         """A body for a label just taken for a person: a person lost nearby keeps their ID and body."""
