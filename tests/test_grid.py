@@ -420,3 +420,20 @@ def test_hold_moving_leaves_static_background_alone():
     assert grid.hold_moving(np.array([[WALL_M, 0.0, 1.0]]), np.array([0.2])) == 0
     np.testing.assert_array_equal(grid.posterior[wall], before)
     assert grid.state[wall] == STATIC
+
+
+def test_wake_turns_static_cells_moving_and_leaves_empty_ones():
+    grid = corridor_grid()
+    for _ in range(5):
+        grid.update(wall_depth())
+    wall, free = cell_at(grid, (WALL_M, 0.0, 1.0)), cell_at(grid, (2.0, 0.0, 1.0))
+    assert grid.state[wall] == STATIC and grid.state[free] == EMPTY
+    cells = np.zeros(grid.box.shape, bool)
+    cells[wall] = cells[free] = True
+    assert grid.wake(cells) == 1
+    assert grid.state[wall] == MOVING and grid.state[free] == EMPTY
+    np.testing.assert_allclose(grid.posterior[wall].sum(), 1.0, rtol=1e-6)
+    grid.update(wall_depth())  # still read there: it stays MOVING (until psi's time), as a person who stands would
+    assert grid.state[wall] == MOVING
+    with pytest.raises(ValueError, match="Expected cells a bool array of shape"):
+        grid.wake(np.zeros(3, bool))

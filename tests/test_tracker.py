@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -419,3 +420,24 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
     pelvis = estimate.people[0].pose[:2]
     inside = np.all(pelvis >= label.bbox_min_m[:2] - 0.3) and np.all(pelvis <= label.bbox_max_m[:2] + 0.3)
     assert inside == (astray_s < 100)
+
+
+def test_a_person_standing_still_from_the_first_frame_is_found_and_a_cupboard_is_not():
+    """The paper finds people by motion only. A person standing still from the first frame is found
+    by the search for still people (a static, person-shaped cluster woken to MOVING) within 3 s and
+    kept; a cupboard of a person's height is woken too, but the body does not explain it (agreement
+    under half) and it is dropped, and not taken up again."""
+    still = Blob((0.0, 0.5), (0.0, 0.5), start_frame=0, end_frame=0, height_m=1.75, radius_m=0.2)
+    cupboard = Box((-0.3, 0.3, 0.0), (0.3, 0.8, 1.8), "cupboard")
+    config = TrackerConfig(n_particles=40, n_layers=2)
+    for things, boxes, is_person in (((still,), ROOM, True), ((), ROOM + (cupboard,), False)):
+        scene = Scene((CAM,), boxes, things, n_frames=40)
+        tracker = Tracker([CAM], BOX, config, seed=3, fps=10.0)
+        tracked = [bool(tracker.step(scene.render(f), f).people) for f in range(40)]
+        if is_person:
+            assert any(tracked[:30]) and all(tracked[30:]), tracked  # found within 3 s, kept
+        else:
+            assert not any(tracked[25:]), tracked  # dropped after its probation, not found again
+    off = Tracker([CAM], BOX, replace(config, find_still_people=False), seed=3, fps=10.0)
+    scene = Scene((CAM,), ROOM, (still,), n_frames=40)
+    assert not any(off.step(scene.render(f), f).people for f in range(30))  # the paper's: never found
