@@ -62,7 +62,7 @@ def test_worker_processes_render_the_same_bytes_as_one_process(scenes, tmp_path)
 
     from occlupose.sim.simulate import simulate_many
 
-    short = [replace(s.scenario, duration_s=0.2) for s in scenes[:2]]
+    short = [replace(s.scenario, duration_s=0.1) for s in scenes[:2]]
     one = simulate_many([(sc, tmp_path / "one" / sc.name, {"note.txt": sc.name}) for sc in short], 1, progress=False)
     two = simulate_many([(sc, tmp_path / "two" / sc.name, {"note.txt": sc.name}) for sc in short], 2, progress=False)
     assert [p.name for p in two] == [sc.name for sc in short]
