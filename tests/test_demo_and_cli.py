@@ -189,12 +189,12 @@ def test_defaults_are_the_papers():
     assert ObservationParams().f_unknown == 0.5
 
 
-def test_the_readme_sequence_toml_example_is_valid(tmp_path):
+def test_the_documented_sequence_toml_example_is_valid(tmp_path):
     from pathlib import Path
 
     from occlupose.io import read_sequence_info
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
     example = readme.split("```toml\n", 1)[1].split("```", 1)[0]
     (tmp_path / "sequence.toml").write_text(example)
     info = read_sequence_info(tmp_path)
