@@ -236,6 +236,13 @@ class Camera:
         rays.setflags(write=False)
         return rays
 
+    @cached_property
+    def ray_extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per pixel column the min and max of its rays' normalised x, per row of their y (from
+        :attr:`ray_map`, so distortion is included): ``(x_lo (W,), x_hi (W,), y_lo (H,), y_hi (H,))``."""
+        rays = self.ray_map
+        return rays[..., 0].min(axis=0), rays[..., 0].max(axis=0), rays[..., 1].min(axis=1), rays[..., 1].max(axis=1)
+
     def backproject_image(self, depth_m: np.ndarray) -> np.ndarray:
         """A depth image ``(H, W)`` in metres to world points ``(H, W, 3)``; 0 stays a point at the camera centre."""
         depth = np.asarray(depth_m, dtype=np.float64)

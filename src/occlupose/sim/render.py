@@ -241,29 +241,11 @@ def _render_kernel(rays, t_wc, room, boxes, box_ids, box_rect, caps, cap_ids, ca
                 normals[v, u, 0], normals[v, u, 1], normals[v, u, 2] = 0.0, 0.0, -1.0
 
 
-def _ray_extents(camera: Camera):
-    """Per pixel column the range of its rays' normalised x, per row the range of their y (the
-    camera's ray map, so lens distortion is included), cached per camera."""
-    key = id(camera)
-    hit = _EXTENTS.get(key)
-    if hit is not None and hit[0] is camera:
-        return hit[1]
-    rays = camera.ray_map
-    ext = (rays[..., 0].min(axis=0), rays[..., 0].max(axis=0), rays[..., 1].min(axis=1), rays[..., 1].max(axis=1))
-    if len(_EXTENTS) > 16:
-        _EXTENTS.clear()
-    _EXTENTS[key] = (camera, ext)
-    return ext
-
-
-_EXTENTS: dict = {}
-
-
 def _pixel_rects(camera: Camera, bounds: np.ndarray) -> np.ndarray:
     """Normalised-coordinate bounds ``(n, 4)`` (x0, x1, y0, y1; infinite where unbounded, NaN for
     nothing in front of the camera) to pixel rectangles ``(n, 4)`` int64 (u0, u1, v0, v1): every pixel
     whose ray lies inside the bounds is inside its rectangle (empty rectangle: u0 > u1)."""
-    col_lo, col_hi, row_lo, row_hi = _ray_extents(camera)
+    col_lo, col_hi, row_lo, row_hi = camera.ray_extents
     rects = np.empty((len(bounds), 4), dtype=np.int64)
     eps = 1e-6  # the ray map is float32
     for i, (x0, x1, y0, y1) in enumerate(bounds):

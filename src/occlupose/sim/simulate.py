@@ -305,12 +305,16 @@ def _simulate_job(job) -> str:
     """One scene in a worker process, with one numba thread (the images do not depend on it)."""
     import numba
 
-    scenario, out_dir, extra = job
     numba.set_num_threads(1)
-    folder = simulate(scenario, out_dir, progress=False)
+    return str(_simulate_with_files(*job, progress=False))
+
+
+def _simulate_with_files(scenario: Scenario, out_dir: Path, extra: dict, progress: bool) -> Path:
+    """:func:`simulate`, then ``extra`` (file name -> text) written into the sequence folder."""
+    folder = simulate(scenario, out_dir, progress=progress)
     for name, text in extra.items():
         _atomic_write_text(folder / name, text)
-    return str(folder)
+    return folder
 
 
 def simulate_many(jobs, n_jobs: int = 1, progress: bool = True) -> list[Path]:
@@ -322,13 +326,7 @@ def simulate_many(jobs, n_jobs: int = 1, progress: bool = True) -> list[Path]:
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
         raise ValueError(f"Expected n_jobs an integer >= 1, got {n_jobs!r}")
     if n_jobs == 1 or len(jobs) <= 1:
-        folders = []
-        for scenario, out_dir, extra in jobs:
-            folder = simulate(scenario, out_dir, progress=progress)
-            for name, text in extra.items():
-                _atomic_write_text(folder / name, text)
-            folders.append(folder)
-        return folders
+        return [_simulate_with_files(*job, progress=progress) for job in jobs]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
