@@ -264,7 +264,8 @@ def test_the_true_pose_scores_zero_and_shifts_score_worse_monotonically(observed
 
 
 def test_agreement_is_one_for_the_true_pose_and_falls_as_it_shifts(observed):
-    """The tracker's confidence: 1 - sigma / (pixels in the union of the two silhouettes)."""
+    """The tracker's confidence: 1 - sigma / (pixels in the union of the two silhouettes), where rendered
+    pixels without a reading are not compared (they cannot tell)."""
     camera, depth, mask, seg, rad = observed
     likelihood = Likelihood(camera, depth, mask)
     values = [likelihood.agreement(seg + [dx, 0.0, 0.0], rad) for dx in (0.0, 0.05, 0.10, 0.30, 5.0)]
@@ -274,8 +275,13 @@ def test_agreement_is_one_for_the_true_pose_and_falls_as_it_shifts(observed):
     # by hand on the sampled grid: sigma over the count of pixels in either silhouette
     roi = likelihood.rois[0]
     shifted = seg + [0.10, 0.0, 0.0]
-    n = np.count_nonzero((render(roi, shifted, rad) > 0) | roi.silhouette)
-    assert values[2] == pytest.approx(1.0 - likelihood.sigma(shifted[None], rad)[0] / n)
+    drawn, d_r = render(roi, shifted, rad), roi.depth_m
+    compared = (drawn > 0) & (d_r > 0)
+    n = np.count_nonzero(compared | roi.silhouette)
+    f = np.where(compared & roi.silhouette, np.minimum(np.abs(drawn - d_r) / 0.10, 1.0), 1.0)
+    total = float((f[compared] ** 2).sum() + np.count_nonzero(roi.silhouette & ~compared))
+    assert values[2] == pytest.approx(1.0 - total / n)
+    assert total < likelihood.sigma(shifted[None], rad)[0]  # sigma charges the pixels drawn off the person
     nothing = Likelihood(camera, np.zeros(camera.shape), np.zeros(camera.shape, bool))
     assert nothing.agreement(seg + [0.0, -50.0, 0.0], rad) == 0.0  # behind the camera, nothing observed
 
@@ -329,6 +335,35 @@ def test_pixels_without_a_reading_are_not_observed(observed):
     n = int((depth[200:240:4, 300:340:4] > 0).sum())
     assert n > 0
     assert Likelihood(camera, holes, mask).sigma(seg[None], rad)[0] == n
+
+
+@pytest.mark.parametrize("stride", [1, 4])
+def test_unknown_pixels_without_a_reading_cost_nothing_where_drawn(observed, stride):
+    """Our extension: a pixel with no reading where ``unknown`` holds (a static surface was measured
+    there before) cannot tell; a part drawn on it costs nothing. Pixels with a reading, and pixels
+    without one outside ``unknown``, score as in the paper; the kernels agree with the written-out
+    function on random hypotheses (every kernel path: sigma, coarse, over shared bases)."""
+    camera, depth, mask, seg, rad = observed
+    rng = np.random.default_rng(5)
+    holes = depth * (rng.random(camera.shape) > 0.3)  # a third of the pixels read nothing
+    unknown = rng.random(camera.shape) > 0.5
+    segs = seg[None] + rng.normal(0, 0.05, (6, 1, 1, 3))
+    params = LikelihoodParams(subsample=stride, coarse_subsample=stride)
+    like = Likelihood.from_cameras([camera], [holes], [mask], params, unknown=[unknown])
+    paper = Likelihood.from_cameras([camera], [holes], [mask], params)
+    fast, full = like.sigma(segs, rad), paper.sigma(segs, rad)
+    blank = (holes[::stride, ::stride] <= 0) & unknown[::stride, ::stride]
+    for n in range(len(segs)):
+        drawn = naive_render(camera, stride, segs[n], rad)
+        reference = naive_sigma(np.where(blank, 0.0, drawn), holes, mask, stride)
+        assert fast[n] == pytest.approx(reference, abs=1e-8)
+        assert full[n] == pytest.approx(naive_sigma(drawn, holes, mask, stride), abs=1e-8)
+        assert fast[n] < full[n]
+    moved = np.zeros(10, bool)
+    moved[2:6] = True
+    bases = like.render_bases(segs, rad, ~moved)
+    np.testing.assert_allclose(like.sigma_over(bases, np.arange(len(segs)), segs, rad, moved), fast, atol=1e-8)
+    np.testing.assert_allclose(like.coarse_sigma(segs, rad), fast, atol=1e-8)
 
 
 def test_a_hypothesis_away_from_the_label_is_charged_for_all_its_pixels(observed):

@@ -79,6 +79,39 @@ def test_a_torso_hidden_below_a_seen_head_pauses_unless_tracked_through_the_head
         OcclusionParams(track_hidden_torso=1)
 
 
+def test_pixels_without_a_reading_hide_nothing_when_given_as_blank():
+    """Ours: a part is hidden only behind a measured surface; where the sensor read nothing from the
+    person (dark clothing) the cells are unseen, and the paper's test would hide the part."""
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
+    depth = Scene((CAM,), ROOM).render(0)
+    body = Scene((CAM,), ROOM + (Box((-0.4, 0.3, 0.0), (0.4, 0.7, 1.9), "person"),)).render(0)
+    dark = np.where(np.abs(body["cam"] - depth["cam"]) > 0.05, 0.0, depth["cam"])  # the person's pixels read nothing
+    grid = OccupancyGrid(BOX, [CAM])
+    for _ in range(3):
+        grid.update({"cam": dark})
+    paper = PartVisibility().update(pose, shape, grid)
+    ours = PartVisibility().update(pose, shape, grid, unknown={"cam": dark <= 0})
+    assert paper.paused and not ours.paused and ours.visible.all()
+    screened = grid_seeing(ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 2.5), "screen"),))
+    behind = PartVisibility().update(pose, shape, screened, unknown={"cam": np.zeros(CAM.shape, bool)})
+    assert behind.paused  # a measured surface in front still hides
+
+
+def test_floor_penetration_counts_what_is_under_the_floor():
+    from occlupose.tracker import floor_penetration
+
+    shape = BodyShape()
+    radii = shape.radii()
+    standing = forward_kinematics(neutral_pose((0.0, 0.0, shape.standing_pelvis_height_m), 0.0)[None], shape).segments
+    sunk = standing - np.array([0.0, 0.0, 0.2])
+    assert floor_penetration(standing, radii)[0] == pytest.approx(0.0, abs=0.05)
+    lowest = np.minimum(sunk[0, :, 0, 2] - radii[:, 0], sunk[0, :, 1, 2] - radii[:, 1])
+    expected = np.sum(np.maximum(-lowest, 0.0) ** 2) / 0.01
+    assert floor_penetration(sunk, radii)[0] == pytest.approx(expected) and expected > 5
+    assert floor_penetration(sunk, radii, floor_z=-0.5)[0] == 0.0
+
+
 def test_spheres_are_seen_through_any_camera():
     shape = BodyShape()
     pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), 0.0)
@@ -422,22 +455,100 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
     assert inside == (astray_s < 100)
 
 
+def _still_scene(with_person: bool, with_cupboard: bool, stand: bool = False):
+    """A simulated room, 4 s at 10 fps: a person (1.75 m) standing idle from the first frame, and/or a
+    cupboard of a person's height (0.6 x 0.5 x 1.8 m), and/or a coat stand (a post 0.2 x 0.2 x 1.7 m).
+    Returns the Simulation and its grid box."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+
+    scene = {"name": "still", "duration_s": 4.0, "fps": 10.0, "seed": 3, "room": {"size_m": [6.0, 5.0, 2.8]},
+             "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
+    scene["furniture"] = ([{"type": "box", "name": "cupboard", "position_m": [2.0, 3.4], "size_m": [0.6, 0.5, 1.8]}] * with_cupboard
+                          + [{"type": "box", "name": "coat stand", "position_m": [4.2, 3.4], "size_m": [0.2, 0.2, 1.7]}] * stand)
+    if with_person:
+        scene["people"] = [{"id": 1, "height_m": 1.75, "segments": [
+            {"motion": "idle", "start_s": 0.0, "position_m": [3.6, 3.0], "yaw_deg": -90.0, "params": {"duration_s": 4.0}}]}]
+    scenario = parse_scenario(scene, "still")
+    return Simulation(scenario), GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+
+
 def test_a_person_standing_still_from_the_first_frame_is_found_and_a_cupboard_is_not():
     """The paper finds people by motion only. A person standing still from the first frame is found
     by the search for still people (a static, person-shaped cluster woken to MOVING) within 3 s and
-    kept; a cupboard of a person's height is woken too, but the body does not explain it (agreement
-    under half) and it is dropped, and not taken up again."""
-    still = Blob((0.0, 0.5), (0.0, 0.5), start_frame=0, end_frame=0, height_m=1.75, radius_m=0.2)
-    cupboard = Box((-0.3, 0.3, 0.0), (0.3, 0.8, 1.8), "cupboard")
+    kept; a cupboard of a person's height has no head (it is as wide at the top as below) and is
+    never taken for a person; without the search the still person is never found."""
     config = TrackerConfig(n_particles=40, n_layers=2)
-    for things, boxes, is_person in (((still,), ROOM, True), ((), ROOM + (cupboard,), False)):
-        scene = Scene((CAM,), boxes, things, n_frames=40)
-        tracker = Tracker([CAM], BOX, config, seed=3, fps=10.0)
-        tracked = [bool(tracker.step(scene.render(f), f).people) for f in range(40)]
-        if is_person:
-            assert any(tracked[:30]) and all(tracked[30:]), tracked  # found within 3 s, kept
-        else:
-            assert not any(tracked[25:]), tracked  # dropped after its probation, not found again
-    off = Tracker([CAM], BOX, replace(config, find_still_people=False), seed=3, fps=10.0)
-    scene = Scene((CAM,), ROOM, (still,), n_frames=40)
-    assert not any(off.step(scene.render(f), f).people for f in range(30))  # the paper's: never found
+    sim, box = _still_scene(True, True)
+    frames = [sim.render_frame(f).depth_m for f in range(40)]
+    tracker = Tracker(sim.cameras, box, config, seed=3, fps=10.0)
+    found = [[p.joints_m[0] for p in tracker.step(d, f).people] for f, d in enumerate(frames)]
+    assert any(found[:30]) and all(found[30:]), [len(f) for f in found]  # found within 3 s, kept
+    assert all(len(f) == 1 and abs(f[0][0] - 3.6) < 0.3 for f in found[30:])  # the person, not the cupboard (x = 2.0)
+    off = Tracker(sim.cameras, box, replace(config, find_still_people=False), seed=3, fps=10.0)
+    assert not any(off.step(d, f).people for f, d in enumerate(frames[:30]))  # the paper's: never found
+
+
+@pytest.mark.parametrize("agreement, kept", [(0.3, False), (0.7, True)])
+def test_a_woken_cluster_the_body_does_not_explain_is_dropped_and_not_woken_again(agreement, kept, monkeypatch):
+    """The probation of a body built on a woken cluster: over its first second of frames not paused,
+    a median agreement under STILL_AGREEMENT drops it with its label, and the place is not woken
+    again; over it, it is kept. (What a post or a cupboard scores is in docs/decisions.md: a body
+    folds its arms over a post 0.2 m wide and explains it, which is why the shape test comes first.)"""
+    import occlupose.tracker as tracker_module
+
+    monkeypatch.setattr(tracker_module, "STILL_HEAD_SIDE_M", 10.0)  # let the cupboard through the shape test
+    sim, box = _still_scene(False, True)
+    frames = [sim.render_frame(f).depth_m for f in range(5)]  # the tracker's own search runs at frame 5
+
+    def ready(rejected=()):
+        tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+        tracker._rejected = list(rejected)
+        for f, depth in enumerate(frames):
+            tracker.step(depth, f)
+        return tracker
+
+    tracker = ready()
+    assert tracker._seed_still_people(tracker.segmenter.grid, tracker.last_labels, 0.5) == 1  # the cupboard, woken
+    spot = tracker._seeds[0][0]
+    person = SimpleNamespace(probation=[], probation_xy=spot)
+    tracker.people[42] = person
+    estimate = SimpleNamespace(paused=False, confidence=agreement)
+    dropped = [tracker._reject_seeded(person, SimpleNamespace(id=42), estimate) for _ in range(10)]  # 1 s at 10 fps
+    assert dropped == [False] * 9 + [not kept]
+    assert (42 in tracker.people) == kept and (42 in tracker._not_people) == (not kept)
+    again = ready(tracker._rejected)  # the same place, still static: woken again only if it was kept
+    assert again._seed_still_people(again.segmenter.grid, again.last_labels, 0.5) == int(kept)
+
+
+@pytest.mark.parametrize("built_m", [1.45, 2.0])
+def test_a_body_built_the_wrong_size_is_resized_to_the_person_within_5_cm(built_m):
+    """Issue 19: the standing height is re-estimated, up or down, from the top of the head measured on
+    the depth pixels while the person is upright; within 5 cm after 2 s upright in view, then held.
+    A person 1.75 m tall walks across the room; their body, once built, is set to ``built_m``."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+    from occlupose.sim.skeleton import BodyDimensions
+    from occlupose.sim.suite import Choreography
+
+    fps = 15.0
+    base = {"name": "resize", "duration_s": 7.0, "fps": fps, "seed": 5, "room": {"size_m": [7.0, 5.0, 2.8]},
+            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.5, 0.25, 1.9], "look_at_m": [3.5, 3.4, 0.9]}]}
+    draft = parse_scenario(base, "resize")
+    walker = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([5, 0]), (0.8, 3.4), 0.0)
+    walker.walk((6.2, 3.4), speed=0.8)
+    scenario = parse_scenario({**base, "people": [{"id": 1, "segments": walker.segments}]}, "resize")
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=1, fps=fps)
+    person, changed_at = None, None
+    for frame in range(scenario.n_frames):
+        tracker.step(sim.render_frame(frame).depth_m, frame, frame / fps)
+        if person is None and tracker.people:
+            person = next(iter(tracker.people.values()))
+            person.shape = person.shape.scaled(built_m / person.shape.standing_height_m)
+            person._heights.clear()
+            person.size_held, changed_at = False, frame
+    assert person is not None and frame - changed_at >= 3 * fps
+    assert person.size_held
+    assert abs(person.shape.standing_height_m - 1.75) < 0.05, person.shape.standing_height_m

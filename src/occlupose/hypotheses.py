@@ -124,7 +124,8 @@ class RegionOfInterest:
     camera : the camera; ``T_camera_world`` moves hypotheses into its frame.
     u_px : (nu,) int64 and v_px : (nv,) int64, the sampled columns and rows (pixels).
     rays : (nv, nu, 2) float64, undistorted normalised coordinates (x/z, y/z) of the sampled pixels.
-    depth_m : (nv, nu) float64 observed z-depth (metres, 0 = no reading).
+    depth_m : (nv, nu) float64 observed z-depth (metres, 0 = no reading; -1 = no reading where
+        ``unknown`` holds: the pixel cannot tell, a part rendered there costs nothing).
     silhouette : (nv, nu) bool, the mask where the depth has a reading.
     soft_ok : (nv, nu) bool, where ``soft_silhouette`` may count a depth match outside the mask
         (the tracker excludes the static background: a body must not be rewarded for lying on the couch).
@@ -146,9 +147,11 @@ class RegionOfInterest:
     y_bounds: np.ndarray
 
     @classmethod
-    def from_observation(cls, camera: Camera, depth_m, mask, subsample: int = 4, soft_ok=None) -> "RegionOfInterest":
-        """Sample ``depth_m : (H, W)`` (metres, 0 = no reading), ``mask : (H, W) bool`` and ``soft_ok :
-        (H, W) bool`` (None: everywhere) every ``subsample`` pixels."""
+    def from_observation(cls, camera: Camera, depth_m, mask, subsample: int = 4, soft_ok=None,
+                         unknown=None) -> "RegionOfInterest":
+        """Sample ``depth_m : (H, W)`` (metres, 0 = no reading), ``mask : (H, W) bool``, ``soft_ok :
+        (H, W) bool`` (None: everywhere) and ``unknown : (H, W) bool`` (None: nowhere; pixels without
+        a reading there cannot tell, see :class:`LikelihoodParams`) every ``subsample`` pixels."""
         if not isinstance(camera, Camera):
             raise ValueError(f"Expected camera of type Camera, got {type(camera).__name__}")
         LikelihoodParams(subsample=subsample)  # validates the stride
@@ -167,11 +170,18 @@ class RegionOfInterest:
         if soft_ok.shape != camera.shape or soft_ok.dtype != np.bool_:
             raise ValueError(f"Expected soft_ok as a bool array of shape {camera.shape} for camera {camera.name!r}, "
                              f"got {soft_ok.dtype} with shape {soft_ok.shape}")
+        if unknown is not None:
+            unknown = np.asarray(unknown)
+            if unknown.shape != camera.shape or unknown.dtype != np.bool_:
+                raise ValueError(f"Expected unknown as a bool array of shape {camera.shape} for camera {camera.name!r}, "
+                                 f"got {unknown.dtype} with shape {unknown.shape}")
         s = int(subsample)
         soft_ok = np.ascontiguousarray(soft_ok[::s, ::s])
         rays = np.ascontiguousarray(camera.ray_map[::s, ::s], dtype=np.float64)
-        depth = np.ascontiguousarray(depth[::s, ::s], dtype=np.float64)
+        depth = np.array(depth[::s, ::s], dtype=np.float64)
         silhouette = np.ascontiguousarray(mask[::s, ::s] & (depth > 0))
+        if unknown is not None:
+            depth[(depth <= 0) & unknown[::s, ::s]] = -1.0
         rows, cols = np.flatnonzero(silhouette.any(axis=1)), np.flatnonzero(silhouette.any(axis=0))
         box = np.array([rows[0], rows[-1] + 1, cols[0], cols[-1] + 1] if rows.size else [0, 0, 0, 0], dtype=np.int64)
         pad = 1e-12
@@ -318,6 +328,8 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
 def _pixel_score(z, observed, d, inv_d, mismatch, soft, occl):
     """f^2 of one pixel: rendered z-depth ``z`` (_FAR = no part), observed silhouette flag, measured depth ``d``."""
     if z < _HIT:
+        if d < 0.0:
+            return 0.0  # no reading where a surface was measured before: something unreadable may be here
         if not observed and occl and d > 0.0 and (z - d) * inv_d > 1.0:
             return 0.0  # something stands in front of the model here: this pixel cannot tell
         if not observed and soft:
@@ -573,14 +585,18 @@ class Likelihood:
         _check_params(params)
         self.rois = (RegionOfInterest.from_observation(camera, depth_m, mask, params.subsample),)
         self.params = params
-        self._views, self._coarse = ((camera, depth_m, mask, None),), None
+        self._views, self._coarse, self._judged = ((camera, depth_m, mask, None, None),), None, None
 
     @classmethod
-    def from_cameras(cls, cameras, depths_m, masks, params: LikelihoodParams = LikelihoodParams(), soft_ok=None) -> "Likelihood":
+    def from_cameras(cls, cameras, depths_m, masks, params: LikelihoodParams = LikelihoodParams(), soft_ok=None,
+                     unknown=None) -> "Likelihood":
         """One view per camera: ``depths_m[k] : (H_k, W_k)`` metres, ``masks[k] : (H_k, W_k) bool`` and
-        optional ``soft_ok[k] : (H_k, W_k) bool`` (see :class:`RegionOfInterest`)."""
+        optional ``soft_ok[k]`` and ``unknown[k] : (H_k, W_k) bool`` (see :class:`RegionOfInterest`)."""
         cameras, depths_m, masks = list(cameras), list(depths_m), list(masks)
         soft_ok = [None] * len(cameras) if soft_ok is None else list(soft_ok)
+        unknown = [None] * len(cameras) if unknown is None else list(unknown)
+        if len(unknown) != len(cameras):
+            raise ValueError(f"Expected one unknown mask per camera ({len(cameras)}), got {len(unknown)}")
         if not cameras or not len(cameras) == len(depths_m) == len(masks):
             raise ValueError(f"Expected as many depth images and masks as cameras (at least one), got "
                              f"{len(cameras)} cameras, {len(depths_m)} depth images, {len(masks)} masks")
@@ -588,10 +604,10 @@ class Likelihood:
         self = cls.__new__(cls)
         if len(soft_ok) != len(cameras):
             raise ValueError(f"Expected one soft_ok mask per camera ({len(cameras)}), got {len(soft_ok)}")
-        self._views = tuple(zip(cameras, depths_m, masks, soft_ok))
-        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample, k) for c, d, m, k in self._views)
+        self._views = tuple(zip(cameras, depths_m, masks, soft_ok, unknown))
+        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample, k, u) for c, d, m, k, u in self._views)
         self.params = params
-        self._coarse = None
+        self._coarse = self._judged = None
         return self
 
     def coarse_sigma(self, segments, radii, active_parts=None) -> np.ndarray:
@@ -600,7 +616,7 @@ class Likelihood:
         if coarse == fine:
             return self.sigma(segments, radii, active_parts)
         if self._coarse is None:
-            self._coarse = tuple(RegionOfInterest.from_observation(c, d, m, coarse, k) for c, d, m, k in self._views)
+            self._coarse = tuple(RegionOfInterest.from_observation(c, d, m, coarse, k, u) for c, d, m, k, u in self._views)
         return (coarse / fine) ** 2 * sum(sigma(roi, segments, radii, active_parts, self.params) for roi in self._coarse)
 
     def sigma(self, segments, radii, active_parts=None) -> np.ndarray:
@@ -619,11 +635,15 @@ class Likelihood:
     def agreement(self, segments, radii, active_parts=None) -> float:
         """How well one hypothesis ``segments : (P, 2, 3)`` (world metres) explains the observation, in
         [0, 1]: ``1 - sigma / (n * max(1, f_mismatch**2))``, with n the sampled pixels in the union of its
-        rendered silhouette and the observed one over the cameras (no pixel costs more than the
+        rendered silhouette (less its pixels without a reading: they cannot tell) and the observed one over the cameras (no pixel costs more than the
         denominator's share). 1: every pixel matches in depth; 0: nothing does, or nothing to compare."""
         segs = np.asarray(segments, dtype=np.float64)
-        total = float(self.sigma(segs[None], radii, active_parts)[0])
-        n = sum(int(np.count_nonzero((render(roi, segs, radii, active_parts) > 0) | roi.silhouette)) for roi in self.rois)
+        if self._judged is None:  # every pixel without a reading cannot tell here: nothing to compare there
+            self._judged = tuple(RegionOfInterest.from_observation(c, d, m, self.params.subsample, k, np.ones(c.shape, dtype=bool))
+                                 for c, d, m, k, _ in self._views)
+        total = float(sum(sigma(roi, segs[None], radii, active_parts, self.params)[0] for roi in self._judged))
+        n = sum(int(np.count_nonzero(((render(roi, segs, radii, active_parts) > 0) & (roi.depth_m >= 0)) | roi.silhouette))
+                for roi in self._judged)
         if n == 0:
             return 0.0
         return float(np.clip(1.0 - total / (n * max(1.0, self.params.f_mismatch ** 2)), 0.0, 1.0))

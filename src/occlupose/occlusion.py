@@ -73,13 +73,16 @@ def joint_visibility(parts_visible: np.ndarray) -> np.ndarray:
 
 
 def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float = 0.8, masks: dict | None = None,
-                 label_id: int | None = None) -> np.ndarray:
+                 label_id: int | None = None, unknown: dict | None = None) -> np.ndarray:
     """``spheres : (P, n, 4)`` centres and radii -> ``(P, n)`` bool: seen by at least one camera.
 
     With the label images of stage 2 (``masks``: camera name -> (H, W) label IDs) a sphere whose
     pixel shows the person's own label also counts as seen: a limb behind the person's other limbs
     is hidden by the person, not by the scene, and the hypothesis renderer's z-buffer handles that
-    case (our departure from the paper, which would freeze self-occluded limbs)."""
+    case (our departure from the paper, which would freeze self-occluded limbs). With ``unknown``
+    (camera name -> (H, W) bool: pixels with no reading where a static surface was measured before,
+    see ``Tracker._unknown``) a sphere whose pixel is unknown counts as seen too: no measured surface
+    stands in front of it, so it is not hidden; the sensor just read nothing from it (dark clothing)."""
     centres, radii = spheres[..., :3].reshape(-1, 3), spheres[..., 3].reshape(-1, 1)
     seen = np.zeros(len(centres), dtype=bool)
     for camera in grid.cameras:
@@ -92,13 +95,18 @@ def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float
             codes = np.zeros(len(centres), dtype=np.uint8)
             codes[inside] = visibility[cells[inside, 0], cells[inside, 1], cells[inside, 2]]
             seen |= codes == VISIBLE
-        if masks is not None and label_id is not None and camera.name in masks:
+        own_mask = masks is not None and label_id is not None and camera.name in masks
+        blank = unknown is not None and camera.name in unknown
+        if own_mask or blank:
             uv, z = camera.project(centres + surface_offset * radii * towards)
             h, w = camera.shape
             ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
             pix = np.rint(uv[ok]).astype(int)
             own = np.zeros(len(centres), dtype=bool)
-            own[ok] = masks[camera.name][pix[:, 1], pix[:, 0]] == label_id
+            if own_mask:
+                own[ok] = masks[camera.name][pix[:, 1], pix[:, 0]] == label_id
+            if blank:
+                own[ok] |= unknown[camera.name][pix[:, 1], pix[:, 0]]
             seen |= own
     return seen.reshape(spheres.shape[:2])
 
@@ -112,7 +120,7 @@ class PartVisibility:
         self.memory: np.ndarray | None = None
 
     def update(self, pose: np.ndarray, shape: BodyShape, grid: OccupancyGrid, masks: dict | None = None,
-               label_id: int | None = None) -> VisibilityState:
+               label_id: int | None = None, unknown: dict | None = None) -> VisibilityState:
         """Test every part of ``pose (25,)`` (hidden parts at their remembered configuration)."""
         pose = np.asarray(pose, dtype=np.float64)
         if self.memory is None:
@@ -122,7 +130,7 @@ class PartVisibility:
             test[list(PART_DOFS[part])] = self.memory[list(PART_DOFS[part])]
         segments = forward_kinematics(test[None], shape).segments
         spheres = part_spheres(segments, shape.radii(), self.params.spheres_per_part)[0]
-        seen = spheres_seen(spheres, grid, self.params.surface_offset, masks, label_id)
+        seen = spheres_seen(spheres, grid, self.params.surface_offset, masks, label_id, unknown)
         visible = (~seen).sum(axis=1) <= self.params.hidden_fraction * self.params.spheres_per_part
         if self.params.track_hidden_torso and not visible[0] and visible[1:].any():
             visible[0] = True  # the root is placed by the parts that are seen (its own pixels score nothing behind furniture)

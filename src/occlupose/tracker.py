@@ -19,12 +19,13 @@ from .body import (SHOULDER_BREADTH_FRACTION, DOF_INDEX, N_DOF, N_PARTS, PART_DO
 from .filters import ParticleFilter, StateModel, make_filter
 from .grid import STATIC, GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
+from .joints import JOINT_INDEX
 from .labelling import Label, LabelFrame, LabellingParams, label_image
 from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
 from .pipeline import Segmenter
 
 __all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION", "surface_point",
-           "floor_leg_angles"]
+           "floor_leg_angles", "floor_penetration"]
 
 #: The DOFs of the head, shoulders, elbows, hips and knees (angles relative to the parent part).
 LIMB_DOFS = np.arange(6, N_DOF)
@@ -52,6 +53,18 @@ MIN_HEIGHT_M, MAX_HEIGHT_M = 1.3, 2.1
 #: built on it is dropped when its median agreement over its first second of frames not paused is
 #: under STILL_AGREEMENT: it does not explain the majority of the pixels of its silhouette and its label's.
 STILL_FLOOR_GAP_M, STILL_BOTTOM_M, STILL_TOP_M, STILL_SIDE_M, STILL_AGREEMENT = 0.1, 0.3, 1.0, 1.0, 0.5
+#: ... and it must have a head: its cells in the top STILL_HEAD_M (an adult's head, crown to chin, is
+#: 0.21-0.25 m) span at most STILL_HEAD_SIDE_M across the line of sight from the cameras (a head is
+#: 0.15-0.2 m across, plus a cell on each side; along the line of sight the cells spread by the
+#: sensor's noise band); a cupboard, a shelf or an armchair's back is as wide at the top as below.
+STILL_HEAD_M, STILL_HEAD_SIDE_M = 0.2, 0.35
+
+#: Our addition, the body's size from what is seen (see PersonTracker.resize): while the person is
+#: upright (torso pitched under UPRIGHT_PITCH_RAD, pelvis at least UPRIGHT_PELVIS of its standing
+#: height, hands under the neck), the top of the head is the highest measured point of the person's
+#: pixels within HEAD_REACH_M (horizontally) of the estimated head; over the last SIZE_WINDOW_S of
+#: such frames their median is the standing height, held once their quartiles lie within SIZE_SPREAD_M.
+UPRIGHT_PITCH_RAD, UPRIGHT_PELVIS, HEAD_REACH_M, SIZE_WINDOW_S, SIZE_SPREAD_M = math.radians(20.0), 0.8, 0.15, 2.0, 0.04
 
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
@@ -78,6 +91,7 @@ class TrackerConfig:
     pose_prior: float = 5.0  # weight of the soft prior towards a rest pose on the limb angles (0 = the paper)
     heading_prior: float = 20.0  # weight of the prior that a walking person faces where they walk (0 = the paper)
     facing_prior: float = 5.0  # weight of the prior that a person who is not walking faces the cameras rather than away (0 = the paper)
+    floor_prior: float = 50.0  # cost of a part 10 cm under the floor (quadratic in the depth; 0 = the paper)
     body_height_m: float | None = None  # None: estimated from the label's top over the first frames
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
@@ -94,7 +108,7 @@ class TrackerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_z_m", "reid_window_s", "reid_gate_m", "diffusion_scale"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_prior", "floor_z_m", "reid_window_s", "reid_gate_m", "diffusion_scale"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
@@ -202,8 +216,9 @@ class _Scorer:
 
     def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float,
                  heading: float | None = None, heading_prior: float = 0.0, facing: float | None = None,
-                 facing_prior: float = 0.0):
+                 facing_prior: float = 0.0, floor_z: float = 0.0, floor_prior: float = 0.0):
         self.likelihood, self.shape, self.radii = likelihood, shape, shape.radii()
+        self.floor_z, self.floor_prior = floor_z, floor_prior
         self.visible, self.prior = visible, prior
         self.heading, self.heading_prior = heading, heading_prior
         self.facing, self.facing_prior = facing, facing_prior
@@ -229,6 +244,8 @@ class _Scorer:
             log_w = log_w - self.heading_prior * (1.0 - np.cos(particles[:, 3] - self.heading))
         elif self.heading is None and self.facing is not None and self.facing_prior > 0:
             log_w = log_w - self.facing_prior * (1.0 - np.cos(particles[:, 3] - self.facing))
+        if self.floor_prior > 0:  # nothing of a body goes through the floor (a body sunk to its knees fits a label's top)
+            log_w = log_w - self.floor_prior * floor_penetration(segments, self.radii, self.floor_z)
         return log_w
 
     def _bases_for(self, particles, segments, dofs, fixed):
@@ -248,6 +265,14 @@ class _Scorer:
             self._bases = self.likelihood.render_bases(segments[firsts], self.radii, fixed)
             self._dofs_key = dofs_key
         return self._bases, index
+
+
+def floor_penetration(segments: np.ndarray, radii: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
+    """``(N,)`` sum over the parts of ``((floor_z - lowest point) / 0.1 m)**2`` where a part's lowest
+    point (an end point less its radius there) is under the floor, for ``segments : (N, P, 2, 3)``."""
+    lowest = np.minimum(segments[:, :, 0, 2] - radii[None, :, 0], segments[:, :, 1, 2] - radii[None, :, 1])
+    under = np.maximum(floor_z - lowest, 0.0) / 0.1
+    return np.sum(under * under, axis=1)
 
 
 def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_z: float = 0.0) -> tuple[float, float]:
@@ -311,6 +336,9 @@ class PersonTracker:
         self.astray_after_frames = max(1, int(round(ASTRAY_S * fps)))
         self.last_seen_s = 0.0
         self._tops: list[float] = []  # the label's top over the estimated head, recent frames (see grow)
+        self._heights: list[float] = []  # measured standing heights of upright frames (see resize)
+        self.size_window = max(1, int(round(SIZE_WINDOW_S * fps)))
+        self.size_held = False
         self.heading, self.shape = heading, shape
         self._start(label, rng, surface)
 
@@ -341,7 +369,10 @@ class PersonTracker:
         self.visibility = PartVisibility(config.occlusion)
         self.confidence = 0.0
 
-    def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None) -> PersonEstimate:
+    def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None,
+             unknown: dict | None = None) -> PersonEstimate:
+        """One frame of this person. ``soft_ok`` and ``unknown``: camera name -> (H, W) bool (see
+        :class:`~occlupose.hypotheses.RegionOfInterest`; None: everywhere and nowhere)."""
         delta = np.zeros(3)
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
@@ -351,7 +382,7 @@ class PersonTracker:
         if not self.config.handles_occlusion:  # the baselines estimate every part, seen or not
             state = VisibilityState(np.ones(N_PARTS, dtype=bool), np.zeros(N_PARTS, dtype=bool), False)
         else:
-            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, self._blank(depth_m))
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         # our addition: a body that has left its label (it followed a phantom, or the fragment it was
         # built from) explains someone else's pixels or none, paused or not; after ASTRAY_S, start again
@@ -359,16 +390,18 @@ class PersonTracker:
         if self.paused_frames > self.config.reinit_after_frames or self.astray_frames > self.astray_after_frames:
             # our addition: lost, start again from the label
             self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
-            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id)
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, self._blank(depth_m))
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood_params,
-                                                 None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras])
+                                                 None if soft_ok is None else [soft_ok[c.name] for c in grid.cameras],
+                                                 None if unknown is None else [unknown[c.name] for c in grid.cameras])
             eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
             to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))
             searched = self._searched_parts(state.visible)
             log_weight = _Scorer(likelihood, self.shape, searched, self.config.pose_prior, self.heading,
-                                 self.config.heading_prior, to_cameras, self.config.facing_prior)
+                                 self.config.heading_prior, to_cameras, self.config.facing_prior, self.config.floor_z_m,
+                                 self.config.floor_prior)
             active = active_dofs(searched)
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):
@@ -391,6 +424,11 @@ class PersonTracker:
         body = forward_kinematics(self.pose[None], self.shape)
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
+
+    def _blank(self, depth_m: dict) -> dict | None:
+        """Camera name -> (H, W) bool, the pixels with no reading (OURS' occlusion test, see
+        occlusion.spheres_seen: no measured surface stands in front of a part there)."""
+        return {name: np.asarray(depth) <= 0 for name, depth in depth_m.items()}
 
     def _astray(self, label: Label) -> bool:
         """The pelvis is outside the label's (x, y) box widened by the torso's radius: the body does
@@ -430,6 +468,59 @@ class PersonTracker:
         self.filter.translate((2,), lift)
         self._tops.clear()
         return True
+
+    def resize(self, cameras, depth_m: dict, masks: dict, label_id: int, estimate: PersonEstimate) -> bool:
+        """Our addition: the body's height re-estimated, up or down, from what is seen while the person
+        is upright (see the UPRIGHT_* and SIZE_* constants), until it is settled, then held: the
+        first estimate comes from the label's first frames (:meth:`Tracker._body`), which show a
+        fragment of a person who was still, seated or half hidden when first seen. The top of the
+        head is measured on the depth pixels (the grid's cells would round it to 5 cm and widen it
+        by their noise band). The build is kept (:meth:`BodyShape.scaled`) and the pelvis moved by
+        the change of its standing height. Returns whether the body changed."""
+        if self.size_held or estimate.paused or not estimate.parts_visible[1]:
+            return False
+        pose, joints = estimate.pose, estimate.joints_m
+        floor = self.config.floor_z_m
+        upright = (abs(pose[DOF_INDEX["torso_pitch"]]) < UPRIGHT_PITCH_RAD
+                   and pose[2] - floor >= UPRIGHT_PELVIS * self.shape.standing_pelvis_height_m
+                   and max(joints[JOINT_INDEX["left_hand"], 2], joints[JOINT_INDEX["right_hand"], 2]) < joints[JOINT_INDEX["neck"], 2])
+        if not upright:
+            return False
+        head = joints[JOINT_INDEX["head"]]
+        tops = []
+        for camera in cameras:
+            depth = np.asarray(depth_m[camera.name])
+            pick = (masks[camera.name] == label_id) & (depth > 0)
+            if not pick.any():
+                continue
+            local = np.column_stack([camera.ray_map[pick] * depth[pick][:, None], depth[pick]])
+            xyz = local @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3]
+            near = np.linalg.norm(xyz[:, :2] - head[:2], axis=1) <= HEAD_REACH_M
+            rows, cols = np.nonzero(pick)
+            h, w = camera.shape
+            cut = (rows[near].min(initial=h) <= 1 or rows[near].max(initial=0) >= h - 2
+                   or cols[near].min(initial=w) <= 1 or cols[near].max(initial=0) >= w - 2)
+            if np.count_nonzero(near) >= 5 and not cut:  # a head the image's edge cuts shows a lower top
+                tops.append(float(xyz[near, 2].max()))  # the crown (a percentile of the head's points lies 2-3 cm under it)
+        if not tops:
+            return False
+        self._heights.append(max(tops) - floor)
+        del self._heights[:-self.size_window]
+        if len(self._heights) < self.size_window:
+            return False
+        q1, measured, q3 = np.percentile(self._heights, [25, 50, 75])
+        height = self.shape.standing_height_m
+        target = float(np.clip(measured, MIN_HEIGHT_M, MAX_HEIGHT_M))
+        changed = abs(target - height) > 0.01
+        if changed:
+            pelvis = self.shape.standing_pelvis_height_m
+            self.shape = self.shape.scaled(target / height)
+            lift = np.array([self.shape.standing_pelvis_height_m - pelvis])
+            self.pose = self.pose.copy()
+            self.pose[2] += lift[0]
+            self.filter.translate((2,), lift)
+        self.size_held = q3 - q1 <= SIZE_SPREAD_M
+        return changed
 
     def _searched_parts(self, visible: np.ndarray) -> np.ndarray:
         """The parts the filter estimates: the visible ones (III-D), and, our option (``search_hidden_legs``,
@@ -478,6 +569,7 @@ class Tracker:
         self._seeds: list = []  # (x, y) centre and time of clusters woken as still people, not yet a person
         self._not_people: set[int] = set()  # labels of woken clusters a body did not explain
         self._rejected: list[np.ndarray] = []  # where they were (x, y): not woken again
+        self._background: dict[str, np.ndarray] = {}  # per camera, sampled pixels that have measured a static surface
 
     @property
     def last_labels(self) -> LabelFrame | None:
@@ -489,7 +581,10 @@ class Tracker:
         self._labels = seg.labels
         grid, labels = self.segmenter.grid, seg.labels
         t0 = time.perf_counter()
-        estimates, soft_ok = [], None
+        estimates, unknown = [], None
+        static = self._static_lookup(grid, depth_m)
+        soft_ok = None if static is None or not self.config.likelihood.soft_silhouette else {
+            name: ~lab for name, lab in static.items()}
         for label in labels.labels:
             history = self._centres.setdefault(label.id, [])
             history.append(self._observe(label, grid.cameras, timestamp_s))
@@ -502,14 +597,16 @@ class Tracker:
             person = self.people[label.id]
             person.last_seen_s = timestamp_s
             person.heading = self._heading(history)
-            if soft_ok is None and self.config.likelihood.soft_silhouette:
-                soft_ok = {c.name: self._not_background(grid, c, depth_m[c.name]) for c in grid.cameras}
-            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok))
+            if unknown is None and self.config.likelihood_params.occlusion_aware:
+                unknown = {c.name: self._unknown(c, depth_m[c.name]) for c in grid.cameras}
+            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok, unknown))
             if self._reject_seeded(person, label, estimates[-1]):
                 estimates.pop()
                 continue
-            if self.config.grow_body and self.config.body_height_m is None:
-                person.grow(label.id, labels, grid.box, estimates[-1])
+            if self.config.body_height_m is None:
+                person.resize(grid.cameras, depth_m, labels.masks, label.id, estimates[-1])
+                if self.config.grow_body and not person.size_held:
+                    person.grow(label.id, labels, grid.box, estimates[-1])
         for gone in set(self.people) - set(self.segmenter.labeller.tracker.active_ids):
             self._lose(self.people.pop(gone), self._centres.get(gone, []))
         for gone in set(self._centres) - set(self.segmenter.labeller.tracker.active_ids):
@@ -555,6 +652,7 @@ class Tracker:
             return 0
         sizes = np.bincount(components.ravel())
         woken = 0
+        eye = np.mean([c.T_world_camera[:2, 3] for c in grid.cameras], axis=0)
         for index, where in enumerate(ndimage.find_objects(components), start=1):
             if where is None or sizes[index] < cfg.min_person_cells:
                 continue
@@ -563,11 +661,19 @@ class Tracker:
             bottom, top, sides = lo[2] - cfg.floor_z_m, hi[2] - cfg.floor_z_m, hi[:2] - lo[:2]
             if bottom > STILL_BOTTOM_M or not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
                 continue
+            mine = components[where] == index
+            head = np.argwhere(mine[:, :, max(0, mine.shape[2] - int(round(STILL_HEAD_M / res))):].any(axis=2))
+            head_xy = lo[:2] + (head + 0.5) * res
+            view = head_xy.mean(axis=0) - eye
+            across = np.array([-view[1], view[0]]) / max(float(np.linalg.norm(view)), 1e-9)
+            width = float(np.ptp(head_xy @ across)) + res
+            if width > STILL_HEAD_SIDE_M:
+                continue  # no head: as wide at the top as below (measured across the line of sight: along it the cells spread by the noise band)
             centre = 0.5 * (lo[:2] + hi[:2])
             if any(np.linalg.norm(centre - spot) < 0.5 for spot in self._rejected):
                 continue
             cells = np.zeros(box.shape, dtype=bool)
-            cells[:, :, k_lo:k_hi][where] = components[where] == index
+            cells[:, :, k_lo:k_hi][where] = mine
             grid.wake(cells)
             self._seeds.append((centre, timestamp_s))
             woken += 1
@@ -645,14 +751,40 @@ class Tracker:
             del self.people[key]
         return lost
 
-    def _not_background(self, grid, camera, depth) -> np.ndarray:
-        """``(H, W)`` bool: pixels whose measured point lies in a grid cell that is not STATIC (our
-        soft silhouette may count them; a body must not be rewarded for lying on the couch). Only the
-        pixels the likelihood samples are looked up (every gcd(subsample, coarse_subsample) pixels);
-        the others are False, and never read."""
+    @property
+    def _stride(self) -> int:
+        """The pixels the likelihoods sample: every gcd(subsample, coarse_subsample)."""
         params = self.config.likelihood
-        stride = math.gcd(params.subsample, params.coarse_subsample)
-        return label_image(camera, depth, grid.box, grid.state, stride=stride, outside=STATIC) != STATIC
+        return math.gcd(params.subsample, params.coarse_subsample)
+
+    def _static_lookup(self, grid, depth_m: dict) -> dict | None:
+        """Camera name -> ``(H, W)`` bool: pixels whose measured point lies in a STATIC grid cell (or
+        outside the grid), or that have no reading; only the pixels the likelihoods sample are looked
+        up (:attr:`_stride`), the others are True and never read. Its complement is where our soft
+        silhouette may count a depth match (a body must not be rewarded for lying on the couch).
+        Also records, per sampled pixel, whether it has ever measured a static surface (see
+        :meth:`_unknown`). None when neither extension is on (the baselines)."""
+        if not (self.config.likelihood.soft_silhouette or self.config.likelihood_params.occlusion_aware):
+            return None
+        s, out = self._stride, {}
+        for camera in grid.cameras:
+            depth = depth_m[camera.name]
+            lab = label_image(camera, depth, grid.box, grid.state, stride=s, outside=STATIC) == STATIC
+            seen = self._background.setdefault(camera.name, np.zeros(lab[::s, ::s].shape, dtype=bool))
+            seen |= lab[::s, ::s] & (np.asarray(depth)[::s, ::s] > 0)
+            out[camera.name] = lab
+        return out
+
+    def _unknown(self, camera, depth) -> np.ndarray:
+        """Our addition: ``(H, W)`` bool, the pixels that read nothing now but have measured a static
+        surface before (the sampled pixel nearest to each). Nothing there is known to be in front of
+        that surface, and the sensor reads the surface when nothing is: something it cannot read (dark
+        or shiny clothing) may be there. A part is not hidden behind such a pixel (occlusion.spheres_seen),
+        and a part rendered on it costs nothing (hypotheses: it cannot tell); a pixel that has never
+        read anything (space beyond the sensor's range) keeps the paper's mismatch."""
+        s, seen = self._stride, self._background[camera.name]
+        h, w = camera.shape
+        return (np.asarray(depth) <= 0) & seen.repeat(s, axis=0).repeat(s, axis=1)[:h, :w]
 
     @staticmethod
     def _observe(label: Label, cameras, timestamp_s: float) -> np.ndarray:

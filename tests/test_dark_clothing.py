@@ -1,0 +1,80 @@
+"""Issue 19: a person whose clothing the sensor cannot read (a dark top: no reading on 90 % of its pixels).
+
+The paper's occlusion test (III-D) takes a part for hidden when the grid does not see its cells, and
+a cell behind a pixel with no reading is not seen: the torso of a person in a dark top reads hidden
+and the tracking pauses although nothing stands in front of them. Ours: a part is hidden only where a
+measured surface stands in front of it (pixels with no reading hide nothing), a part drawn on a pixel
+that reads nothing where a static surface was measured before costs nothing (it cannot tell), and no
+body part goes through the floor. Here a person in a dark top walks across a room in front of a wall
+the sensor reads; the same frames are tracked by OURS and by the paper's occlusion test (a tracker
+whose people see no blank pixels), which must pause, so the test can fail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from occlupose.demo import frame_joint_error
+from occlupose.grid import GridBox
+from occlupose.joints import N_JOINTS
+from occlupose.sim.scenario import parse_scenario
+from occlupose.sim.simulate import Simulation
+from occlupose.sim.skeleton import BodyDimensions
+from occlupose.sim.suite import Choreography
+from occlupose.tracker import PersonTracker, Tracker, TrackerConfig
+
+FPS = 15.0
+SEED = 11
+FAST = dict(n_particles=40, n_layers=2)
+
+
+def _scenario():
+    base = {"name": "dark_top", "duration_s": 6.0, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
+            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
+    draft = parse_scenario(base, base["name"])
+    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, 0]), (0.6, 3.3), 0.0)
+    person.walk((5.4, 3.3), speed=0.8)
+    people = [{"id": 1, "dark_clothing": "top", "segments": person.segments}]
+    return parse_scenario({**base, "people": people}, base["name"])
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Per run (ours; the paper's occlusion test, where every pixel without a reading leaves its
+    cells unseen): per frame, the paused flags of the people and the joint error of those not paused."""
+    scenario = _scenario()
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    frames = [sim.render_frame(frame).depth_m for frame in range(scenario.n_frames)]
+    out = {}
+    for name in ("ours", "paper"):
+        tracker = Tracker(sim.cameras, box, TrackerConfig(method="ours", **FAST), seed=0, fps=FPS)
+        with pytest.MonkeyPatch.context() as patch:
+            if name == "paper":
+                patch.setattr(PersonTracker, "_blank", lambda self, depth_m: None)
+            paused, errors = [], []
+            for frame, depth_m in enumerate(frames):
+                estimate = tracker.step(depth_m, frame, frame / FPS)
+                paused.append([p.paused for p in estimate.people])
+                live = [p.joints_m for p in estimate.people if not p.paused]
+                errors.append(frame_joint_error(live, sim.positions[frame, 0, :N_JOINTS]))
+        out[name] = (paused, np.array(errors))
+    return out
+
+
+def test_a_person_in_a_dark_top_is_tracked_not_paused(runs):
+    paused, errors = runs["ours"]
+    tracked = [k for k, flags in enumerate(paused) if flags]
+    assert tracked, "nobody was ever tracked"
+    after = range(tracked[0], len(paused))
+    live = np.mean([not all(paused[k]) if paused[k] else False for k in after])
+    assert live >= 0.9, f"tracked (not paused) in {live:.0%} of the frames after acquisition"
+    assert np.nanmedian(errors[tracked[0]:]) < 0.15, f"median error {100 * np.nanmedian(errors[tracked[0]:]):.1f} cm"
+
+
+def test_the_papers_occlusion_test_pauses_the_same_person(runs):
+    """The control: with no-reading pixels hiding the cells behind them, the torso reads hidden."""
+    paused, _ = runs["paper"]
+    frames = [flags for flags in paused if flags]
+    assert frames and np.mean([all(flags) for flags in frames]) > 0.5
