@@ -497,7 +497,7 @@ def test_a_woken_cluster_the_body_does_not_explain_is_dropped_and_not_woken_agai
     folds its arms over a post 0.2 m wide and explains it, which is why the shape test comes first.)"""
     import occlupose.tracker as tracker_module
 
-    monkeypatch.setattr(tracker_module, "STILL_HEAD_SIDE_M", 10.0)  # let the cupboard through the shape test
+    monkeypatch.setattr(tracker_module, "STILL_HEAD_RATIO", 10.0)  # let the cupboard through the shape test
     sim, box = _still_scene(False, True)
     frames = [sim.render_frame(f).depth_m for f in range(5)]  # the tracker's own search runs at frame 5
 

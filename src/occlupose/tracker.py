@@ -53,11 +53,11 @@ MIN_HEIGHT_M, MAX_HEIGHT_M = 1.3, 2.1
 #: built on it is dropped when its median agreement over its first second of frames not paused is
 #: under STILL_AGREEMENT: it does not explain the majority of the pixels of its silhouette and its label's.
 STILL_FLOOR_GAP_M, STILL_BOTTOM_M, STILL_TOP_M, STILL_SIDE_M, STILL_AGREEMENT = 0.1, 0.3, 1.0, 1.0, 0.5
-#: ... and it must have a head: its cells in the top STILL_HEAD_M (an adult's head, crown to chin, is
-#: 0.21-0.25 m) span at most STILL_HEAD_SIDE_M across the line of sight from the cameras (a head is
-#: 0.15-0.2 m across, plus a cell on each side; along the line of sight the cells spread by the
-#: sensor's noise band); a cupboard, a shelf or an armchair's back is as wide at the top as below.
-STILL_HEAD_M, STILL_HEAD_SIDE_M = 0.2, 0.35
+#: ... and it must have a head (_has_head): its top STILL_HEAD_M (an adult's head, crown to chin, is
+#: 0.21-0.25 m) at most STILL_HEAD_RATIO as wide as its widest layer, across the line of sight. A head
+#: is 0.15-0.16 m broad and the shoulders 0.36-0.41 m (adults), about 0.6 with a cell added on each
+#: side; a cupboard, a shelf or an armchair's back is as wide at the top as below (1). Halfway: 0.8.
+STILL_HEAD_M, STILL_HEAD_RATIO = 0.2, 0.8
 
 #: Our addition, the body's size from what is seen (see PersonTracker.resize): while the person is
 #: upright (torso pitched under UPRIGHT_PITCH_RAD, pelvis at least UPRIGHT_PELVIS of its standing
@@ -203,6 +203,25 @@ def _moved_parts(dofs) -> np.ndarray:
 _TORSO_DOFS = set(PARTITION_DOFS["torso"])
 #: The thighs and shins (PART_NAMES indices).
 LEG_PARTS = tuple(PART_NAMES.index(name) for name in ("left_thigh", "left_shin", "right_thigh", "right_shin"))
+
+
+def _has_head(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray) -> bool:
+    """Our addition (still people): whether a cluster of cells ``(n, 3)`` (indices from the corner
+    ``lo``, metres) has a head: its top STILL_HEAD_M is at most STILL_HEAD_RATIO as wide as its widest
+    layer. Widths are measured across the line of sight from ``eye`` (x, y): along it the cells
+    spread by the sensor's noise band."""
+    xy = lo[:2] + (cells[:, :2] + 0.5) * res
+    view = xy.mean(axis=0) - eye
+    across = xy @ (np.array([-view[1], view[0]]) / max(float(np.linalg.norm(view)), 1e-9))
+    layer = cells[:, 2] - cells[:, 2].min()
+    n = int(layer.max()) + 1
+    low, high = np.full(n, np.inf), np.full(n, -np.inf)
+    np.minimum.at(low, layer, across)
+    np.maximum.at(high, layer, across)
+    widths = np.where(np.isfinite(low), high - low + res, 0.0)
+    top = layer >= n - int(round(STILL_HEAD_M / res))
+    head = float(across[top].max() - across[top].min()) + res
+    return head <= STILL_HEAD_RATIO * float(widths.max())
 
 
 class _Scorer:
@@ -662,13 +681,8 @@ class Tracker:
             if bottom > STILL_BOTTOM_M or not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
                 continue
             mine = components[where] == index
-            head = np.argwhere(mine[:, :, max(0, mine.shape[2] - int(round(STILL_HEAD_M / res))):].any(axis=2))
-            head_xy = lo[:2] + (head + 0.5) * res
-            view = head_xy.mean(axis=0) - eye
-            across = np.array([-view[1], view[0]]) / max(float(np.linalg.norm(view)), 1e-9)
-            width = float(np.ptp(head_xy @ across)) + res
-            if width > STILL_HEAD_SIDE_M:
-                continue  # no head: as wide at the top as below (measured across the line of sight: along it the cells spread by the noise band)
+            if not _has_head(np.argwhere(mine), lo, res, eye):
+                continue
             centre = 0.5 * (lo[:2] + hi[:2])
             if any(np.linalg.norm(centre - spot) < 0.5 for spot in self._rejected):
                 continue
