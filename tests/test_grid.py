@@ -437,3 +437,10 @@ def test_wake_turns_static_cells_moving_and_leaves_empty_ones():
     assert grid.state[wall] == MOVING
     with pytest.raises(ValueError, match="Expected cells a bool array of shape"):
         grid.wake(np.zeros(3, bool))
+    assert grid.settle(cells) == 1  # and back: static at once, the empty cell left alone
+    assert grid.state[wall] == STATIC and grid.state[free] == EMPTY
+    np.testing.assert_allclose(grid.posterior[wall].sum(), 1.0, rtol=1e-6)
+    grid.update(wall_depth())
+    assert grid.state[wall] == STATIC
+    with pytest.raises(ValueError, match="Expected cells a bool array of shape"):
+        grid.settle(np.zeros(3, bool))

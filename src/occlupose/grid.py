@@ -472,6 +472,24 @@ class OccupancyGrid:
         self._state[index] = MOVING
         return int(occupied.sum())
 
+    def settle(self, cells: np.ndarray) -> int:
+        """The inverse of :meth:`wake`: the occupied cells of ``cells`` ((nx, ny, nz) bool) are STATIC
+        from now on (their moving mass moves to O); the tracker settles a woken cluster the body did
+        not explain, so that its label goes at once instead of living on for psi's ~2.5 s (and taking
+        in a person who walks into it). Returns the number of cells settled."""
+        cells = np.asarray(cells)
+        if cells.shape != self.box.shape or cells.dtype != bool:
+            raise ValueError(f"Expected cells a bool array of shape {self.box.shape}, got {cells.dtype} {cells.shape}")
+        q = self._q[cells]
+        occupied = q[:, 0] + q[:, 1] > q[:, 2]
+        fl = np.float32(self.config.floor)
+        q[occupied, 0] += q[occupied, 1] - fl
+        q[occupied, 1] = fl
+        self._q[cells] = q
+        index = tuple(i[occupied] for i in np.nonzero(cells))
+        self._state[index] = STATIC
+        return int(occupied.sum())
+
     def hold_moving(self, centres_m: np.ndarray, radii_m: np.ndarray) -> int:
         """Stage 3 -> stage 1 feedback: occupied cells inside the given spheres stay MOVING.
 

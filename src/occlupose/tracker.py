@@ -586,7 +586,7 @@ class Tracker:
         self._labels: LabelFrame | None = None
         self._frames = 0
         self._seeds: list = []  # (x, y) centre and time of clusters woken as still people, not yet a person
-        self._not_people: set[int] = set()  # labels of woken clusters a body did not explain
+        self._not_people: dict[int, float] = {}  # labels of woken clusters a body did not explain: when (s)
         self._rejected: list[np.ndarray] = []  # where they were (x, y): not woken again
         self._background: dict[str, np.ndarray] = {}  # per camera, sampled pixels that have measured a static surface
 
@@ -608,6 +608,8 @@ class Tracker:
             history = self._centres.setdefault(label.id, [])
             history.append(self._observe(label, grid.cameras, timestamp_s))
             del history[:-HISTORY_FRAMES]
+            if label.id in self._not_people and timestamp_s - self._not_people[label.id] > 1.0:
+                del self._not_people[label.id]  # settled, and still moving a second later: motion makes it a candidate again
             if label.id in self._not_people or (label.id not in self.people and not self._formed(history)):
                 continue  # not a person (yet): too small, still forming, or not seen long enough to tell where it walks
             if label.id not in self.people:
@@ -619,8 +621,9 @@ class Tracker:
             if unknown is None and self.config.likelihood_params.occlusion_aware:
                 unknown = {c.name: self._unknown(c, depth_m[c.name]) for c in grid.cameras}
             estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok, unknown))
-            if self._reject_seeded(person, label, estimates[-1]):
+            if self._reject_seeded(person, label, estimates[-1], timestamp_s):
                 estimates.pop()
+                grid.settle(self._label_cells(labels, label.id, grid.box))  # not a person: background again, now
                 continue
             if self.config.body_height_m is None:
                 person.resize(grid.cameras, depth_m, labels.masks, label.id, estimates[-1])
@@ -693,6 +696,16 @@ class Tracker:
             woken += 1
         return woken
 
+    @staticmethod
+    def _label_cells(labels: LabelFrame, label_id: int, box: GridBox) -> np.ndarray:
+        """(nx, ny, nz) bool: the cells of one label."""
+        cells = np.zeros(box.shape, dtype=bool)
+        if labels.volume.size:
+            o = labels.offset
+            a, b, c = labels.volume.shape
+            cells[o[0]:o[0] + a, o[1]:o[1] + b, o[2]:o[2] + c] = labels.volume == label_id
+        return cells
+
     def _claim_seed(self, person: "PersonTracker", label: Label, timestamp_s: float) -> None:
         """A person just formed on a woken cluster is on probation (:meth:`_reject_seeded`)."""
         self._seeds = [(c, t) for c, t in self._seeds if timestamp_s - t <= 2.0]
@@ -703,10 +716,11 @@ class Tracker:
                 del self._seeds[k]
                 return
 
-    def _reject_seeded(self, person: "PersonTracker", label: Label, estimate: PersonEstimate) -> bool:
+    def _reject_seeded(self, person: "PersonTracker", label: Label, estimate: PersonEstimate, timestamp_s: float = 0.0) -> bool:
         """A body built on a woken cluster that does not explain it as a person over its first second
-        of frames not paused (median agreement under STILL_AGREEMENT: a cupboard, a coat stand) is
-        dropped with its label, and the place is not woken again. Returns whether it was dropped."""
+        of frames not paused (median agreement under STILL_AGREEMENT: a cupboard, a lamp) is dropped,
+        its label is not taken for a person for a second (the tracker settles its cells: static
+        again), and the place is not woken again. Returns whether it was dropped."""
         if person.probation is None or estimate.paused:  # paused: nothing estimated, nothing to judge
             return False
         person.probation.append(estimate.confidence)
@@ -714,7 +728,7 @@ class Tracker:
             return False
         keep = float(np.median(person.probation)) >= STILL_AGREEMENT
         if not keep:
-            self._not_people.add(label.id)
+            self._not_people[label.id] = timestamp_s
             self._rejected.append(np.asarray(person.probation_xy))
             del self.people[label.id]
         person.probation = None
