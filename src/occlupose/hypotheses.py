@@ -48,7 +48,7 @@ rays' own bounds (so distortion is handled), and only the rays inside are tested
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -639,8 +639,7 @@ class Likelihood:
         denominator's share). 1: every pixel matches in depth; 0: nothing does, or nothing to compare."""
         segs = np.asarray(segments, dtype=np.float64)
         if self._judged is None:  # every pixel without a reading cannot tell here: nothing to compare there
-            self._judged = tuple(RegionOfInterest.from_observation(c, d, m, self.params.subsample, k, np.ones(c.shape, dtype=bool))
-                                 for c, d, m, k, _ in self._views)
+            self._judged = tuple(replace(roi, depth_m=np.where(roi.depth_m > 0, roi.depth_m, -1.0)) for roi in self.rois)
         total = float(sum(sigma(roi, segs[None], radii, active_parts, self.params)[0] for roi in self._judged))
         n = sum(int(np.count_nonzero(((render(roi, segs, radii, active_parts) > 0) & (roi.depth_m >= 0)) | roi.silhouette))
                 for roi in self._judged)

@@ -508,15 +508,24 @@ class PersonTracker:
         head = joints[JOINT_INDEX["head"]]
         tops = []
         for camera in cameras:
-            depth = np.asarray(depth_m[camera.name])
-            pick = (masks[camera.name] == label_id) & (depth > 0)
+            h, w = camera.shape
+            uv, z = camera.project(head[None])
+            if not (z[0] > 0.1 and np.isfinite(uv).all()):
+                continue
+            reach = int(np.ceil(2.0 * (HEAD_REACH_M + 0.2) * max(camera.intrinsics.fx, camera.intrinsics.fy) / z[0]))
+            r0, c0 = max(0, int(uv[0, 1]) - reach), max(0, int(uv[0, 0]) - reach)  # a window around the head
+            r1, c1 = min(h, int(uv[0, 1]) + reach + 1), min(w, int(uv[0, 0]) + reach + 1)
+            if r1 <= r0 or c1 <= c0:
+                continue
+            depth = np.asarray(depth_m[camera.name])[r0:r1, c0:c1]
+            pick = (masks[camera.name][r0:r1, c0:c1] == label_id) & (depth > 0)
             if not pick.any():
                 continue
-            local = np.column_stack([camera.ray_map[pick] * depth[pick][:, None], depth[pick]])
+            local = np.column_stack([camera.ray_map[r0:r1, c0:c1][pick] * depth[pick][:, None], depth[pick]])
             xyz = local @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3]
             near = np.linalg.norm(xyz[:, :2] - head[:2], axis=1) <= HEAD_REACH_M
             rows, cols = np.nonzero(pick)
-            h, w = camera.shape
+            rows, cols = rows + r0, cols + c0
             cut = (rows[near].min(initial=h) <= 1 or rows[near].max(initial=0) >= h - 2
                    or cols[near].min(initial=w) <= 1 or cols[near].max(initial=0) >= w - 2)
             if np.count_nonzero(near) >= 5 and not cut:  # a head the image's edge cuts shows a lower top
