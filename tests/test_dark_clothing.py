@@ -52,7 +52,12 @@ def runs():
         tracker = Tracker(sim.cameras, box, TrackerConfig(method="ours", **FAST), seed=0, fps=FPS)
         with pytest.MonkeyPatch.context() as patch:
             if name == "paper":
-                patch.setattr(PersonTracker, "_blank", lambda self, depth_m: None)
+                ours = PersonTracker.step
+
+                def paper_step(self, label, grid, depth_m, masks, rng, soft_ok=None, unknown=None, blank=None):
+                    return ours(self, label, grid, depth_m, masks, rng, soft_ok, unknown, None)
+
+                patch.setattr(PersonTracker, "step", paper_step)
             paused, errors = [], []
             for frame, depth_m in enumerate(frames):
                 estimate = tracker.step(depth_m, frame, frame / FPS)

@@ -352,6 +352,7 @@ def _grow_fixture(head_top_m, beside_top_m=None, height=1.3):
     person = SimpleNamespace(config=TrackerConfig(), shape=shape, _tops=[],
                              pose=neutral_pose((0.0, 0.0, shape.standing_pelvis_height_m), 0.0),
                              filter=SimpleNamespace(translate=lambda dofs, delta: lifts.append((dofs, float(delta[0])))))
+    person._rescale = lambda height_m: PersonTracker._rescale(person, height_m)
     joints = np.zeros((15, 3))
     joints[0] = (0.01, -0.02, height - 0.1)  # the head
     estimate = SimpleNamespace(paused=False, joints_m=joints)

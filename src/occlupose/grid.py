@@ -459,35 +459,28 @@ class OccupancyGrid:
         """Stage 3 -> stage 1: the occupied cells of ``cells`` ((nx, ny, nz) bool) are MOVING from now on
         (their static mass moves to M), so stage 2 labels them; the tracker's search for still people
         does this for a person-shaped cluster of static cells. Returns the number of cells woken."""
-        cells = np.asarray(cells)
-        if cells.shape != self.box.shape or cells.dtype != bool:
-            raise ValueError(f"Expected cells a bool array of shape {self.box.shape}, got {cells.dtype} {cells.shape}")
-        q = self._q[cells]
-        occupied = q[:, 0] + q[:, 1] > q[:, 2]
-        fl = np.float32(self.config.floor)
-        q[occupied, 1] += q[occupied, 0] - fl
-        q[occupied, 0] = fl
-        self._q[cells] = q
-        index = tuple(i[occupied] for i in np.nonzero(cells))
-        self._state[index] = MOVING
-        return int(occupied.sum())
+        return self._move_mass(cells, STATIC, MOVING)
 
     def settle(self, cells: np.ndarray) -> int:
         """The inverse of :meth:`wake`: the occupied cells of ``cells`` ((nx, ny, nz) bool) are STATIC
         from now on (their moving mass moves to O); the tracker settles a woken cluster the body did
         not explain, so that its label goes at once instead of living on for psi's ~2.5 s (and taking
         in a person who walks into it). Returns the number of cells settled."""
+        return self._move_mass(cells, MOVING, STATIC)
+
+    def _move_mass(self, cells: np.ndarray, source: int, target: int) -> int:
+        """Move the ``source`` state's mass of the occupied cells of ``cells`` to ``target`` (O or M)."""
         cells = np.asarray(cells)
         if cells.shape != self.box.shape or cells.dtype != bool:
             raise ValueError(f"Expected cells a bool array of shape {self.box.shape}, got {cells.dtype} {cells.shape}")
         q = self._q[cells]
         occupied = q[:, 0] + q[:, 1] > q[:, 2]
         fl = np.float32(self.config.floor)
-        q[occupied, 0] += q[occupied, 1] - fl
-        q[occupied, 1] = fl
+        q[occupied, target] += q[occupied, source] - fl
+        q[occupied, source] = fl
         self._q[cells] = q
         index = tuple(i[occupied] for i in np.nonzero(cells))
-        self._state[index] = STATIC
+        self._state[index] = target
         return int(occupied.sum())
 
     def hold_moving(self, centres_m: np.ndarray, radii_m: np.ndarray) -> int:

@@ -389,9 +389,11 @@ class PersonTracker:
         self.confidence = 0.0
 
     def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None,
-             unknown: dict | None = None) -> PersonEstimate:
+             unknown: dict | None = None, blank: dict | None = None) -> PersonEstimate:
         """One frame of this person. ``soft_ok`` and ``unknown``: camera name -> (H, W) bool (see
-        :class:`~occlupose.hypotheses.RegionOfInterest`; None: everywhere and nowhere)."""
+        :class:`~occlupose.hypotheses.RegionOfInterest`; None: everywhere and nowhere); ``blank``: the
+        pixels with no reading, for OURS' occlusion test (see occlusion.spheres_seen: no measured
+        surface stands in front of a part there; None: the paper's test)."""
         delta = np.zeros(3)
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
@@ -401,7 +403,7 @@ class PersonTracker:
         if not self.config.handles_occlusion:  # the baselines estimate every part, seen or not
             state = VisibilityState(np.ones(N_PARTS, dtype=bool), np.zeros(N_PARTS, dtype=bool), False)
         else:
-            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, self._blank(depth_m))
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, blank)
         self.paused_frames = self.paused_frames + 1 if state.paused else 0
         # our addition: a body that has left its label (it followed a phantom, or the fragment it was
         # built from) explains someone else's pixels or none, paused or not; after ASTRAY_S, start again
@@ -409,7 +411,7 @@ class PersonTracker:
         if self.paused_frames > self.config.reinit_after_frames or self.astray_frames > self.astray_after_frames:
             # our addition: lost, start again from the label
             self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
-            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, self._blank(depth_m))
+            state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, blank)
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood_params,
@@ -444,11 +446,6 @@ class PersonTracker:
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
 
-    def _blank(self, depth_m: dict) -> dict | None:
-        """Camera name -> (H, W) bool, the pixels with no reading (OURS' occlusion test, see
-        occlusion.spheres_seen: no measured surface stands in front of a part there)."""
-        return {name: np.asarray(depth) <= 0 for name, depth in depth_m.items()}
-
     def _astray(self, label: Label) -> bool:
         """The pelvis is outside the label's (x, y) box widened by the torso's radius: the body does
         not stand in the cells it is meant to explain."""
@@ -479,14 +476,19 @@ class PersonTracker:
         shown = min(self._tops) - self.config.floor_z_m + 0.5 * res  # as Tracker._body measures a height
         if len(self._tops) < HISTORY_FRAMES or shown <= height + GROW_MARGIN_M or height >= MAX_HEIGHT_M:
             return False
+        self._rescale(min(shown, MAX_HEIGHT_M))
+        self._tops.clear()
+        return True
+
+    def _rescale(self, height_m: float) -> None:
+        """The body made ``height_m`` tall (same build) and the pelvis moved by the change of its
+        standing height, in the estimate and every particle."""
         pelvis = self.shape.standing_pelvis_height_m
-        self.shape = self.shape.scaled(min(shown, MAX_HEIGHT_M) / height)
+        self.shape = self.shape.scaled(height_m / self.shape.standing_height_m)
         lift = np.array([self.shape.standing_pelvis_height_m - pelvis])
         self.pose = self.pose.copy()
         self.pose[2] += lift[0]
         self.filter.translate((2,), lift)
-        self._tops.clear()
-        return True
 
     def resize(self, cameras, depth_m: dict, masks: dict, label_id: int, estimate: PersonEstimate) -> bool:
         """Our addition: the body's height re-estimated, up or down, from what is seen while the person
@@ -541,12 +543,7 @@ class PersonTracker:
         target = float(np.clip(measured, MIN_HEIGHT_M, MAX_HEIGHT_M))
         changed = abs(target - height) > 0.01
         if changed:
-            pelvis = self.shape.standing_pelvis_height_m
-            self.shape = self.shape.scaled(target / height)
-            lift = np.array([self.shape.standing_pelvis_height_m - pelvis])
-            self.pose = self.pose.copy()
-            self.pose[2] += lift[0]
-            self.filter.translate((2,), lift)
+            self._rescale(target)
         self.size_held = q3 - q1 <= SIZE_SPREAD_M
         return changed
 
@@ -609,7 +606,7 @@ class Tracker:
         self._labels = seg.labels
         grid, labels = self.segmenter.grid, seg.labels
         t0 = time.perf_counter()
-        estimates, unknown = [], None
+        estimates, unknown, blank = [], None, None
         static = self._static_lookup(grid, depth_m)
         soft_ok = None if static is None or not self.config.likelihood.soft_silhouette else {
             name: ~lab for name, lab in static.items()}
@@ -627,9 +624,12 @@ class Tracker:
             person = self.people[label.id]
             person.last_seen_s = timestamp_s
             person.heading = self._heading(history)
-            if unknown is None and self.config.likelihood_params.occlusion_aware:
-                unknown = {c.name: self._unknown(c, depth_m[c.name]) for c in grid.cameras}
-            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok, unknown))
+            if blank is None and (self.config.handles_occlusion or self.config.likelihood_params.occlusion_aware):
+                blank = {c.name: np.asarray(depth_m[c.name]) <= 0 for c in grid.cameras}
+                if self.config.likelihood_params.occlusion_aware:
+                    unknown = {c.name: self._unknown(c, blank[c.name]) for c in grid.cameras}
+            estimates.append(person.step(label, grid, depth_m, labels.masks, self.rng, soft_ok, unknown,
+                                         blank if self.config.handles_occlusion else None))
             if self._reject_seeded(person, label, estimates[-1], timestamp_s):
                 estimates.pop()
                 grid.settle(self._label_cells(labels, label.id, grid.box))  # not a person: background again, now
@@ -812,16 +812,16 @@ class Tracker:
             out[camera.name] = lab
         return out
 
-    def _unknown(self, camera, depth) -> np.ndarray:
-        """Our addition: ``(H, W)`` bool, the pixels that read nothing now but have measured a static
-        surface before (the sampled pixel nearest to each). Nothing there is known to be in front of
-        that surface, and the sensor reads the surface when nothing is: something it cannot read (dark
-        or shiny clothing) may be there. A part is not hidden behind such a pixel (occlusion.spheres_seen),
-        and a part rendered on it costs nothing (hypotheses: it cannot tell); a pixel that has never
-        read anything (space beyond the sensor's range) keeps the paper's mismatch."""
+    def _unknown(self, camera, blank) -> np.ndarray:
+        """Our addition: ``(H, W)`` bool, of the pixels that read nothing now (``blank``), those that
+        have measured a static surface before (the sampled pixel nearest to each). Nothing there is
+        known to be in front of that surface, and the sensor reads the surface when nothing is:
+        something it cannot read (dark or shiny clothing) may be there, so a part rendered on it costs
+        nothing (hypotheses: it cannot tell); a pixel that has never read anything (space beyond the
+        sensor's range) keeps the paper's mismatch."""
         s, seen = self._stride, self._background[camera.name]
         h, w = camera.shape
-        return (np.asarray(depth) <= 0) & seen.repeat(s, axis=0).repeat(s, axis=1)[:h, :w]
+        return blank & seen.repeat(s, axis=0).repeat(s, axis=1)[:h, :w]
 
     @staticmethod
     def _observe(label: Label, cameras, timestamp_s: float) -> np.ndarray:
