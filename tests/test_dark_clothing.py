@@ -1,4 +1,4 @@
-"""Issue 19: a person whose clothing the sensor cannot read (a dark top: no reading on 90 % of its pixels).
+"""Issue 19: a person whose clothing the sensor cannot read (no reading on 90 % of its pixels): a dark top, dark trousers.
 
 The paper's occlusion test (III-D) takes a part for hidden when the grid does not see its cells, and
 a cell behind a pixel with no reading is not seen: the torso of a person in a dark top reads hidden
@@ -83,3 +83,51 @@ def test_the_papers_occlusion_test_pauses_the_same_person(runs):
     paused, _ = runs["paper"]
     frames = [flags for flags in paused if flags]
     assert frames and np.mean([all(flags) for flags in frames]) > 0.5
+
+
+def _trousers_scenario():
+    """Dark trousers: a person walks in front of a wall the sensor reads, then stands still."""
+    base = {"name": "dark_trousers", "duration_s": 4.0, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
+            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
+    draft = parse_scenario(base, base["name"])
+    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, 1]), (1.2, 3.3), 0.0)
+    person.walk((2.8, 3.3), speed=0.8)
+    person.idle(3.0)
+    people = [{"id": 1, "dark_clothing": "trousers", "segments": person.segments}]
+    return parse_scenario({**base, "people": people}, base["name"])
+
+
+def test_legs_the_sensor_cannot_read_stand_on_the_floor():
+    """Dark trousers: nothing hides the legs, so the occlusion test calls them visible, but their
+    pixels read nothing and cost nothing wherever the legs are drawn. Ours treats such legs as hidden
+    ones (standing on the floor under the pelvis); the control (the legs estimated anyway) lets them
+    float, so the test can fail."""
+    from occlupose.joints import JOINT_INDEX
+
+    scenario = _trousers_scenario()
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    frames = [sim.render_frame(frame).depth_m for frame in range(scenario.n_frames)]
+    legs = [JOINT_INDEX[n] for n in ("left_knee", "left_foot", "right_knee", "right_foot")]
+    still = range(int(2.5 * FPS), scenario.n_frames)  # standing still (the walk ends at 2 s)
+    out = {}
+    for name in ("ours", "estimated"):
+        tracker = Tracker(sim.cameras, box, TrackerConfig(method="ours", **FAST), seed=0, fps=FPS)
+        with pytest.MonkeyPatch.context() as patch:
+            if name == "estimated":
+                patch.setattr(PersonTracker, "_unread_legs", lambda self, depth_m: np.zeros(10, dtype=bool))
+            errors, unread = [], []
+            for frame, depth_m in enumerate(frames):
+                estimate = tracker.step(depth_m, frame, frame / FPS)
+                if frame in still and estimate.people:
+                    person = estimate.people[0]
+                    errors.append(np.linalg.norm(person.joints_m[legs] - sim.positions[frame, 0, legs], axis=1).mean())
+                    unread.append(not person.parts_visible[6] and not person.parts_visible[8])
+        assert len(errors) == len(still), f"{name}: the person was tracked in {len(errors)} of {len(still)} still frames"
+        out[name] = (float(np.median(errors)), float(np.mean(unread)))
+    (ours, unread), (control, _) = out["ours"], out["estimated"]
+    # measured when written: ours 13.6 cm (the legs taken for unread in 61 % of the still frames; the
+    # pelvis, in the trousers too, is placed by the torso's upper part alone), the control 33.0 cm
+    assert unread > 0.5, f"the legs were taken for unread in {unread:.0%} of the still frames"
+    assert ours < 0.2, f"legs on the floor: median knee and ankle error {100 * ours:.1f} cm"
+    assert control > 1.5 * ours, f"control {100 * control:.1f} cm against ours {100 * ours:.1f} cm"

@@ -200,3 +200,23 @@ def test_the_documented_sequence_toml_example_is_valid(tmp_path):
     info = read_sequence_info(tmp_path)
     assert info.frame_count == 150 and info.grid.n_cells == 864_000
     assert info.cameras[0].T_world_camera[2, 3] == 2.2
+
+
+def test_the_readme_python_example_runs_and_prints_the_poses_track_writes(demo, capsys):
+    """Issue 22: the README's Python example, run as written on the demo's scene, prints per frame and
+    person the head that `make demo` wrote to poses.jsonl (the same tracker, seed and frames)."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = re.search(r"## Library\n.*?```python\n(.*?)```", readme, re.S).group(1)
+    assert 10 <= len(code.strip().splitlines()) <= 20 and '"demo_output/scene"' in code
+    out, _ = demo
+    exec(compile(code.replace('"demo_output/scene"', repr(str(out / "scene"))), "README.md", "exec"), {})
+    printed = [re.fullmatch(r"(\d+) (\d+) \[(.*)\] (\d+) (\S+)", line).groups() for line in capsys.readouterr().out.splitlines()]
+    written = [(line["frame"], person["id"], person["joints"][0])
+               for line in map(json.loads, (out / "poses.jsonl").read_text().splitlines()) for person in line["people"]]
+    assert written and len(printed) == len(written)
+    for (frame, person, head, _, _), (true_frame, true_person, true_head) in zip(printed, written):
+        assert (int(frame), int(person)) == (true_frame, true_person)
+        assert np.allclose([float(x) for x in head.split()], true_head, atol=1e-3)

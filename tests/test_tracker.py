@@ -98,6 +98,49 @@ def test_pixels_without_a_reading_hide_nothing_when_given_as_blank():
     assert behind.paused  # a measured surface in front still hides
 
 
+def test_spheres_are_read_unread_or_seen_past():
+    """spheres_read: a sphere is read where its pixel measured a surface no farther than its back,
+    unread where no camera holding it read anything, and neither where the pixel saw past it."""
+    from occlupose.occlusion import spheres_read
+
+    shape = BodyShape()
+    pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
+    spheres = part_spheres(forward_kinematics(pose[None], shape).segments, shape.radii(), 5)[0]
+    body = Scene((CAM,), ROOM + (Box((-0.4, 0.3, 0.0), (0.4, 0.7, 1.9), "person"),)).render(0)["cam"]
+    empty = Scene((CAM,), ROOM).render(0)["cam"]
+    read, unread = spheres_read(spheres, [CAM], {"cam": body})
+    assert read.all() and not unread.any()  # the box stands where the body is: every sphere is read
+    read, unread = spheres_read(spheres, [CAM], {"cam": np.zeros(CAM.shape)})
+    assert unread.all() and not read.any()  # nothing read anywhere
+    read, unread = spheres_read(spheres, [CAM], {"cam": empty})
+    assert not read.any() and not unread.any()  # the wall behind: seen past the body
+    other = Camera.look_at("other", CAM.intrinsics, eye=(0.0, 3.5, 2.0), target=(0.0, 0.0, 0.7))
+    read, unread = spheres_read(spheres, [CAM, other], {"cam": np.zeros(CAM.shape), "other": np.zeros(CAM.shape)})
+    assert unread.all()
+    behind = Camera.look_at("behind", CAM.intrinsics, eye=(0.0, -2.9, 2.0), target=(0.0, -6.0, 0.7))  # looks away
+    read, unread = spheres_read(spheres, [behind], {"behind": np.zeros(CAM.shape)})
+    assert not unread.any()  # in no image: not unread
+
+
+def test_a_leg_more_unread_than_read_is_not_searched():
+    """PersonTracker._unread_legs: both parts of a leg whose spheres meet no reading are flagged; a
+    leg the sensor reads is not."""
+    shape = BodyShape()
+    config = TrackerConfig()
+    person = SimpleNamespace(config=config, cameras=[CAM], shape=shape,
+                             pose=neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2))
+    body = Scene((CAM,), ROOM + (Box((-0.4, 0.3, 0.0), (0.4, 0.7, 1.9), "person"),)).render(0)["cam"]
+    assert not PersonTracker._unread_legs(person, {"cam": body}).any()
+    trousers = body.copy()
+    rows = np.arange(CAM.shape[0])[:, None] * np.ones(CAM.shape[1])[None]
+    segments = forward_kinematics(person.pose[None], shape).segments[0]
+    pelvis_row = CAM.project(segments[0, 0][None])[0][0, 1]  # the torso's proximal end
+    trousers[rows > pelvis_row] = 0.0  # everything below the pelvis reads nothing
+    flags = PersonTracker._unread_legs(person, {"cam": trousers})
+    legs = [PART_NAMES.index(n) for n in ("left_thigh", "left_shin", "right_thigh", "right_shin")]
+    assert flags[legs].all() and not np.delete(flags, legs).any()
+
+
 def test_floor_penetration_counts_what_is_under_the_floor():
     from occlupose.tracker import floor_penetration
 
@@ -454,6 +497,32 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
     pelvis = estimate.people[0].pose[:2]
     inside = np.all(pelvis >= label.bbox_min_m[:2] - 0.3) and np.all(pelvis <= label.bbox_max_m[:2] + 0.3)
     assert inside == (astray_s < 100)
+
+
+@pytest.mark.parametrize("agreement, restarts", [(0.3, True), (0.7, False)])
+def test_a_body_that_explains_its_pixels_poorly_for_a_second_is_started_again(agreement, restarts, monkeypatch):
+    """Issue 19's recovery: an agreement under POOR_AGREEMENT for more than POOR_S of frames starts
+    the body again from its label (facing searched afresh); a good one does not."""
+    import occlupose.tracker as tracker_module
+    from occlupose.hypotheses import Likelihood
+
+    blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=60, height_m=1.75, radius_m=0.2)
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=60)
+    tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+    frame = 0
+    while not tracker.people and frame < 40:
+        tracker.step(scene.render(frame), frame)
+        frame += 1
+    assert tracker.people, "the blob was never taken for a person"
+    starts = []
+    ours = PersonTracker._start
+    monkeypatch.setattr(PersonTracker, "_start", lambda self, *a, **k: (starts.append(frame), ours(self, *a, **k))[1])
+    monkeypatch.setattr(Likelihood, "agreement", lambda self, *a, **k: agreement)
+    person = next(iter(tracker.people.values()))
+    poor_frames = int(round(tracker_module.POOR_S * 10.0))
+    for frame in range(frame, frame + poor_frames + 3):
+        tracker.step(scene.render(frame), frame)
+    assert bool(starts) == restarts and person.poor_frames <= poor_frames
 
 
 def _still_scene(with_person: bool, with_cupboard: bool, stand: bool = False):

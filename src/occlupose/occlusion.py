@@ -23,7 +23,8 @@ from .body import N_PARTS, PART_DOFS, PART_PARENT, BodyShape, forward_kinematics
 from .grid import VISIBLE, OccupancyGrid
 from .joints import JOINT_NAMES
 
-__all__ = ["OcclusionParams", "VisibilityState", "PartVisibility", "spheres_seen", "JOINT_PART", "joint_visibility"]
+__all__ = ["OcclusionParams", "VisibilityState", "PartVisibility", "spheres_seen", "spheres_read", "JOINT_PART",
+           "joint_visibility"]
 
 #: Points tested along each sphere's line of sight, in units of ``surface_offset * radius``.
 SURFACE_STEPS = (0.0, 1.0, 2.0)
@@ -109,6 +110,31 @@ def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float
                 own[ok] |= unknown[camera.name][pix[:, 1], pix[:, 0]]
             seen |= own
     return seen.reshape(spheres.shape[:2])
+
+
+def spheres_read(spheres: np.ndarray, cameras, depth_m: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``spheres : (P, n, 4)`` -> ``(read, unread)``, each ``(P, n)`` bool. Our addition, for a body
+    part that nothing hides but that the sensor may not read (dark or shiny clothing). Per sphere
+    centre's pixel in each camera whose image holds it: *read* when the pixel measured a surface no
+    farther than the sphere's back (the sphere's own surface, or something in front of it), in some
+    camera; *unread* when the pixel has no reading (``depth_m`` <= 0) in every camera whose image
+    holds it. A pixel that measured a surface behind the sphere says neither: the sensor saw past
+    where the sphere is drawn (the estimate is beside the limb)."""
+    centres, radii = spheres[..., :3].reshape(-1, 3), spheres[..., 3].reshape(-1)
+    inside_any = np.zeros(len(centres), dtype=bool)
+    read = np.zeros(len(centres), dtype=bool)
+    reading = np.zeros(len(centres), dtype=bool)
+    for camera in cameras:
+        uv, z = camera.project(centres)
+        h, w = camera.shape
+        ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
+        pix = np.rint(uv[ok]).astype(int)
+        measured = np.asarray(depth_m[camera.name])[pix[:, 1], pix[:, 0]]
+        inside_any |= ok
+        reading[ok] |= measured > 0
+        read[ok] |= (measured > 0) & (measured <= z[ok] + radii[ok])
+    unread = inside_any & ~reading
+    return read.reshape(spheres.shape[:2]), unread.reshape(spheres.shape[:2])
 
 
 class PartVisibility:

@@ -21,7 +21,7 @@ from .grid import STATIC, GridBox, GridConfig
 from .hypotheses import Likelihood, LikelihoodParams
 from .joints import JOINT_INDEX
 from .labelling import Label, LabelFrame, LabellingParams, label_image
-from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility
+from .occlusion import OcclusionParams, PartVisibility, VisibilityState, joint_visibility, spheres_read
 from .pipeline import Segmenter
 
 __all__ = ["TrackerConfig", "PersonEstimate", "FrameEstimate", "PersonTracker", "Tracker", "DIFFUSION", "surface_point",
@@ -36,6 +36,10 @@ TURNED_FRAMES = 5
 #: Our addition: a body whose pelvis stays outside its label's box (widened by the torso's radius)
 #: for this long is started again from the label (seconds).
 ASTRAY_S = 1.0
+#: Our addition: a body whose agreement with its pixels (:meth:`Likelihood.agreement`) stays under
+#: POOR_AGREEMENT (it explains fewer than half of the pixels it is compared on) for more than POOR_S
+#: seconds of frames not paused is started again from its label, its facing searched afresh.
+POOR_AGREEMENT, POOR_S = 0.5, 1.0
 #: Frames of label observations kept (the top's range over them tells sitting down from walking).
 HISTORY_FRAMES = 15
 #: Frames of label centres used to tell a walking direction.
@@ -203,6 +207,11 @@ def _moved_parts(dofs) -> np.ndarray:
 _TORSO_DOFS = set(PARTITION_DOFS["torso"])
 #: The thighs and shins (PART_NAMES indices).
 LEG_PARTS = tuple(PART_NAMES.index(name) for name in ("left_thigh", "left_shin", "right_thigh", "right_shin"))
+#: Named indices: the root's height, the torso's yaw and pitch (pose DOFs), the head (a part).
+ROOT_Z, YAW, PITCH = DOF_INDEX["root_z"], DOF_INDEX["torso_yaw"], DOF_INDEX["torso_pitch"]
+HEAD_PART = PART_NAMES.index("head")
+#: Each leg as (thigh, shin) part indices.
+LEGS = tuple((PART_NAMES.index(f"{side}_thigh"), PART_NAMES.index(f"{side}_shin")) for side in ("left", "right"))
 
 
 def _has_head(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray) -> bool:
@@ -336,7 +345,7 @@ def active_dofs(searched: np.ndarray) -> np.ndarray:
     swapped; docs/decisions.md, "Restarted facing as before")."""
     active = np.array(sorted(d for p in np.flatnonzero(searched) for d in PART_DOFS[p]), dtype=np.intp)
     if not np.asarray(searched)[2:].any():
-        active = active[active != DOF_INDEX["torso_yaw"]]
+        active = active[active != YAW]
     return active
 
 
@@ -353,6 +362,7 @@ class PersonTracker:
         self.probation: list | None = None  # agreements over the first second of a body built on a woken cluster
         self.probation_xy: np.ndarray | None = None
         self.astray_after_frames = max(1, int(round(ASTRAY_S * fps)))
+        self.poor_after_frames = max(1, int(round(POOR_S * fps)))
         self.last_seen_s = 0.0
         self._tops: list[float] = []  # the label's top over the estimated head, recent frames (see grow)
         self._heights: list[float] = []  # measured standing heights of upright frames (see resize)
@@ -365,7 +375,7 @@ class PersonTracker:
         """Place a standing pose at the label, facing where it walks, else ``facing`` (the yaw it had
         before it was paused, when it is started again), else the cameras."""
         config, cameras = self.config, self.cameras
-        self.paused_frames = self.turned_frames = self.astray_frames = 0
+        self.paused_frames = self.turned_frames = self.astray_frames = self.poor_frames = 0
         eye = np.mean([c.T_world_camera[:3, 3] for c in cameras], axis=0)
         # the paper starts at the label's centre of mass. The label's cells spread behind the
         # measured surface (the sensor noise bands), and its centre with them; the median measured
@@ -386,6 +396,7 @@ class PersonTracker:
         self.filter.init(pose, spread, rng)
         self.pose, self.centre = pose, label.centre_m.copy()
         self.visibility = PartVisibility(config.occlusion)
+        self._unread = np.zeros(N_PARTS, dtype=bool)  # legs the depth did not read last frame (see _unread_legs)
         self.confidence = 0.0
 
     def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None,
@@ -410,8 +421,13 @@ class PersonTracker:
         self.astray_frames = self.astray_frames + 1 if self._astray(label) else 0
         if self.paused_frames > self.config.reinit_after_frames or self.astray_frames > self.astray_after_frames:
             # our addition: lost, start again from the label
-            self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[3]))
+            self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[YAW]))
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, blank)
+        unread = np.zeros(N_PARTS, dtype=bool)
+        if blank is not None and not state.paused:
+            unread = self._unread_legs(depth_m)
+            state = VisibilityState(state.visible & ~unread, state.reappeared | (self._unread & ~unread), False)
+        self._unread = unread
         if not state.paused:
             likelihood = Likelihood.from_cameras(grid.cameras, [depth_m[c.name] for c in grid.cameras],
                                                  [masks[c.name] == label.id for c in grid.cameras], self.config.likelihood_params,
@@ -435,9 +451,12 @@ class PersonTracker:
                                                    self.shape.radii(), state.visible)
             # our addition: the body faces away from where the label walks (front and back look
             # alike); after TURNED_FRAMES such frames, start again facing the walking direction
-            turned = self.heading is not None and np.cos(self.pose[3] - self.heading) < -0.5
+            turned = self.heading is not None and np.cos(self.pose[YAW] - self.heading) < -0.5
             self.turned_frames = self.turned_frames + 1 if turned else 0
-            if self.turned_frames >= TURNED_FRAMES:
+            # our addition: a body that explains its pixels poorly for POOR_S is started again, its
+            # facing searched afresh (the one it has may be what keeps it wrong)
+            self.poor_frames = self.poor_frames + 1 if self.confidence < POOR_AGREEMENT else 0
+            if self.turned_frames >= TURNED_FRAMES or self.poor_frames > self.poor_after_frames:
                 self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id))
 
         else:
@@ -445,6 +464,26 @@ class PersonTracker:
         body = forward_kinematics(self.pose[None], self.shape)
         return PersonEstimate(self.id, body.joints[0], joint_visibility(state.visible), state.visible, self.pose.copy(),
                               self.confidence, state.paused, body.segments[0], self.shape.radii())
+
+    def _unread_legs(self, depth_m: dict) -> np.ndarray:
+        """Our addition: ``(N_PARTS,)`` bool, True for both parts of a leg more than half of whose
+        spheres (thigh and shin together; the paper's share for hidden) fall on pixels with no
+        reading, and more of them than on pixels that read the leg
+        (:func:`~occlupose.occlusion.spheres_read`: dark trousers). Nothing hides such a leg, so the
+        occlusion test calls it visible, but its pixels cost nothing wherever it is drawn (no reading
+        where a surface was read before, see :class:`~occlupose.hypotheses.RegionOfInterest`) or the
+        same everywhere: the depth cannot place it. Such a leg is treated as a hidden one: not
+        searched, and (``hidden_legs_on_floor``) standing on the floor under the pelvis."""
+        params = self.config.occlusion
+        segments = forward_kinematics(self.pose[None], self.shape).segments
+        spheres = part_spheres(segments, self.shape.radii(), params.spheres_per_part)[0]
+        read, unread = spheres_read(spheres, self.cameras, depth_m)
+        out = np.zeros(N_PARTS, dtype=bool)
+        for leg in LEGS:
+            n_unread = np.count_nonzero(unread[list(leg)])
+            if n_unread > params.hidden_fraction * unread[list(leg)].size and n_unread > np.count_nonzero(read[list(leg)]):
+                out[list(leg)] = True
+        return out
 
     def _astray(self, label: Label) -> bool:
         """The pelvis is outside the label's (x, y) box widened by the torso's radius: the body does
@@ -487,8 +526,8 @@ class PersonTracker:
         self.shape = self.shape.scaled(height_m / self.shape.standing_height_m)
         lift = np.array([self.shape.standing_pelvis_height_m - pelvis])
         self.pose = self.pose.copy()
-        self.pose[2] += lift[0]
-        self.filter.translate((2,), lift)
+        self.pose[ROOT_Z] += lift[0]
+        self.filter.translate((ROOT_Z,), lift)
 
     def resize(self, cameras, depth_m: dict, masks: dict, label_id: int, estimate: PersonEstimate) -> bool:
         """Our addition: the body's height re-estimated, up or down, from what is seen while the person
@@ -498,12 +537,12 @@ class PersonTracker:
         head is measured on the depth pixels (the grid's cells would round it to 5 cm and widen it
         by their noise band). The build is kept (:meth:`BodyShape.scaled`) and the pelvis moved by
         the change of its standing height. Returns whether the body changed."""
-        if self.size_held or estimate.paused or not estimate.parts_visible[1]:
+        if self.size_held or estimate.paused or not estimate.parts_visible[HEAD_PART]:
             return False
         pose, joints = estimate.pose, estimate.joints_m
         floor = self.config.floor_z_m
-        upright = (abs(pose[DOF_INDEX["torso_pitch"]]) < UPRIGHT_PITCH_RAD
-                   and pose[2] - floor >= UPRIGHT_PELVIS * self.shape.standing_pelvis_height_m
+        upright = (abs(pose[PITCH]) < UPRIGHT_PITCH_RAD
+                   and pose[ROOT_Z] - floor >= UPRIGHT_PELVIS * self.shape.standing_pelvis_height_m
                    and max(joints[JOINT_INDEX["left_hand"], 2], joints[JOINT_INDEX["right_hand"], 2]) < joints[JOINT_INDEX["neck"], 2])
         if not upright:
             return False
@@ -563,8 +602,9 @@ class PersonTracker:
         (a walking stride) is wrong once the person sits down behind the table. Hidden legs are set
         to stand on the floor under the pelvis: the shin vertical, the thigh tilted forward just
         enough for the ankle to reach the floor (straight when standing, horizontal when seated)."""
-        hip, knee = floor_leg_angles(self.pose[2], self.pose[4], self.shape, self.config.floor_z_m)
-        for thigh, dofs in ((6, [17, 18, 19, 20]), (8, [21, 22, 23, 24])):
+        hip, knee = floor_leg_angles(self.pose[ROOT_Z], self.pose[PITCH], self.shape, self.config.floor_z_m)
+        for thigh, shin in LEGS:
+            dofs = list(PART_DOFS[thigh]) + list(PART_DOFS[shin])  # hip flexion, abduction, rotation; knee flexion
             if not visible[thigh]:
                 self.pose[dofs] = [hip, 0.0, 0.0, knee]
                 self.filter.set_columns(dofs, [hip, 0.0, 0.0, knee])
