@@ -316,27 +316,36 @@ def test_a_removed_object_seen_through_is_empty_within_two_frames():
     assert grid.state[cell] == EMPTY
 
 
-def test_posteriors_stay_normalised_for_an_hour_of_frames():
-    """108,000 frames (1 h at 30 fps) of random depth, holes included: no NaN, sums 1, no underflow."""
+def test_posteriors_stay_normalised_over_long_runs_and_reach_their_fixed_point():
+    """12,000 frames (6.7 min at 30 fps) of random depth, holes included, with two stretches of
+    2,000 constant frames (a cell seen as occupied, or empty, for a minute): no NaN, sums 1, no
+    underflow. Within a constant stretch every cell's posterior comes within 1e-4 of its fixed point
+    (it moves less than that between 1,000 and 2,000 frames in), which is what the long constant
+    stretches of the hour-long version of this test (108,000 frames, 82 s of the suite, until
+    2026-12-22) were there to reach."""
     rng = np.random.default_rng(2)
     grid = corridor_grid()
     images = [np.where(rng.random(SMALL.shape) < 0.2, 0.0, rng.uniform(0.5, 4.5, SMALL.shape)).astype(np.float32) for _ in range(8)]
     images += [wall_depth(), with_patch(wall_depth(), 2.0), np.zeros(SMALL.shape, np.float32)]
-    schedule = rng.integers(0, len(images), size=108_000)
-    # long constant stretches too: a cell seen as occupied (or empty) for ten minutes at a time
-    schedule[10_000:28_000] = len(images) - 2
-    schedule[40_000:58_000] = len(images) - 3
+    schedule = rng.integers(0, len(images), size=12_000)
+    schedule[2_000:4_000] = len(images) - 2
+    schedule[6_000:8_000] = len(images) - 3
+    checks = {2_999: None, 3_999: None, 6_999: None, 7_999: None}
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # a tiny grid: thread hand-off would cost more than the work
     try:
-        for i in schedule:
+        for k, i in enumerate(schedule):
             grid.update(images[i])
+            if k in checks:
+                checks[k] = grid.posterior.copy()
     finally:
         numba.set_num_threads(threads)
     q = grid.posterior.astype(np.float64)
     assert np.isfinite(q).all()
     np.testing.assert_allclose(q.sum(axis=-1), 1.0, atol=1e-5)
     assert q.min() >= 0.0 and (q[q > 0].min() >= 1e-31)
+    for half, end in ((2_999, 3_999), (6_999, 7_999)):  # near a fixed point: the second half of a stretch moves little
+        np.testing.assert_allclose(checks[half], checks[end], rtol=0.0, atol=1e-4)
 
 
 # ------------------------------------------------------------------ several cameras
