@@ -147,6 +147,53 @@ def test_cli_info_and_label_on_the_demo_sequence(demo, tmp_path, capsys):
     assert main(["label", str(out / "scene"), "--out", str(labels_csv), "--quiet"]) == 2  # no overwrite
 
 
+def test_off_a_terminal_a_stage_reports_one_line_and_a_skipped_frame_once(demo, tmp_path, capsys, caplog):
+    """Issue 22: a log or CI gets one line per stage, not a bar's carriage-return redraws; a skipped
+    frame is reported by its log line only (the SkippedFrameWarning is for library users)."""
+    import shutil
+    import warnings
+
+    from occlupose.io.sequence import SkippedFrameWarning
+
+    out, _ = demo
+    scene = tmp_path / "scene"
+    shutil.copytree(out / "scene", scene)
+    png = scene / "depth" / "kinect" / "000005.png"
+    png.write_bytes(png.read_bytes()[:100])  # truncated
+    capsys.readouterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["label", str(scene), "--out", str(tmp_path / "labels.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    stage = [line for line in err.splitlines() if line.startswith("stages 1-2:")]
+    assert stage == [stage[0]] and "89/90 frames in" in stage[0], err
+    assert not [w for w in caught if issubclass(w.category, SkippedFrameWarning)]
+    assert [r.getMessage() for r in caplog.records if "skipping frame" in r.getMessage()] == [
+        next(r.getMessage() for r in caplog.records if "skipping frame 5" in r.getMessage())]
+
+
+def test_the_progress_helper_is_a_bar_on_a_terminal_only():
+    import io
+
+    from occlupose.progress import progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    log, tty = io.StringIO(), Terminal()
+    assert list(progress(range(3), desc="stage", unit="frame", stream=log)) == [0, 1, 2]
+    assert log.getvalue().startswith("stage: 3 frames in ") and log.getvalue().count("\n") == 1
+    with progress(total=4, desc="evaluate", unit="job", initial=1, stream=log) as bar:
+        bar.update()
+        bar.set_postfix_str("a job")
+    assert "evaluate: 2/4 jobs in " in log.getvalue()
+    assert list(progress(range(3), desc="stage", stream=tty)) == [0, 1, 2] and "\r" in tty.getvalue()
+    quiet = io.StringIO()
+    assert list(progress(range(3), desc="stage", enabled=False, stream=quiet)) == [0, 1, 2] and quiet.getvalue() == ""
+
+
 def test_stages12_on_the_analytic_scene_find_the_person_and_the_moved_box():
     """Issue 2 (the former demo): one label for the walking blob, the moved box fades after psi."""
     scene = demo_scene(n_frames=150)

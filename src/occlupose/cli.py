@@ -52,12 +52,11 @@ def _track_config(args):
 
 
 def _cmd_label(args) -> int:
-    from tqdm import tqdm
-
     from .grid import GridBox
     from .io import open_sequence
     from .io.results import write_labels_csv
     from .pipeline import Segmenter, grid_box_from_depth
+    from .progress import progress
 
     reader = open_sequence(args.sequence, strict=args.strict)
     box = reader.info.grid
@@ -66,7 +65,7 @@ def _cmd_label(args) -> int:
         box = grid_box_from_depth(reader.cameras, first.depth_m, args.resolution or 0.05) if box is None else \
             GridBox(box.min_m, box.max_m, args.resolution)
     segmenter = Segmenter(reader.cameras, box)
-    segmented = list(tqdm(segmenter.run(reader), total=len(reader), desc="stages 1-2", disable=args.quiet))
+    segmented = list(progress(segmenter.run(reader), total=len(reader), desc="stages 1-2", unit="frame", enabled=not args.quiet))
     out = Path(args.out)
     if out.exists() and not args.force:
         print(f"occlupose: {out} exists; pass --force to replace it", file=sys.stderr)
@@ -80,10 +79,9 @@ def _cmd_label(args) -> int:
 def _cmd_track(args) -> int:
     import time
 
-    from tqdm import tqdm
-
     from .io.results import PosesWriter
     from .pipeline import grid_box_from_depth
+    from .progress import progress
     from .tracker import Tracker
 
     out = Path(args.out)
@@ -116,7 +114,7 @@ def _cmd_track(args) -> int:
     viewer = track_viewer(args, reader, box)  # --viz / --save: rerun, fed as it tracks
     started = time.perf_counter()
     with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
-        for frame in tqdm(reader, total=len(reader), desc=f"tracking ({config.method})", disable=args.quiet):
+        for frame in progress(reader, total=len(reader), desc=f"tracking ({config.method})", unit="frame", enabled=not args.quiet):
             estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
             poses.write(estimate)
             if viewer is not None:
@@ -336,10 +334,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    import warnings
+
     from .errors import OcclusionPoseError
+    from .io.sequence import SkippedFrameWarning
 
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            # a skipped frame is reported once, by its log line (the warning is for library users)
+            warnings.simplefilter("ignore", SkippedFrameWarning)
+            return args.func(args)
     except (OcclusionPoseError, FileExistsError) as exc:
         print(f"occlupose: {exc}", file=sys.stderr)
         return 2

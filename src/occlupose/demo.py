@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from .progress import progress as progress_bar
 
 from .io import open_sequence
 from .io.results import PosesWriter
@@ -126,7 +126,7 @@ def run_demo(out_dir="demo_output", duration_s: float = SCENE_SECONDS, progress:
     tracker = Tracker(reader.cameras, reader.info.grid, config, seed=seed, fps=reader.info.fps)
     errors, walls, stages, tracked = [], [], [], 0
     with PosesWriter(out / "poses.jsonl") as poses:
-        for frame in tqdm(reader, total=len(reader), desc=f"tracking ({config.method})", disable=not progress, unit="frame"):
+        for frame in progress_bar(reader, total=len(reader), desc=f"tracking ({config.method})", enabled=progress, unit="frame"):
             t0 = time.perf_counter()
             estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
             walls.append(time.perf_counter() - t0)

@@ -420,7 +420,7 @@ def _execute(pending: list[EvalJob], n_jobs: int, scheduler: str | None) -> Iter
 def run_jobs(jobs: list[EvalJob], runs_dir, n_jobs: int | None = None, scheduler: str | None = None,
              progress: bool = True) -> tuple[int, int]:
     """Compute the jobs whose result is missing or stale; returns (computed, reused)."""
-    from tqdm import tqdm
+    from ..progress import progress as progress_bar
 
     if n_jobs is None:
         n_jobs = os.cpu_count() or 1
@@ -432,7 +432,7 @@ def run_jobs(jobs: list[EvalJob], runs_dir, n_jobs: int | None = None, scheduler
         stale.unlink(missing_ok=True)
     params = {job.key: job.params() for job in jobs}
     pending = [job for job in jobs if not _up_to_date(result_path(runs_dir, job), params[job.key])]
-    with tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc="evaluate", unit="job", disable=not progress) as bar:
+    with progress_bar(total=len(jobs), initial=len(jobs) - len(pending), desc="evaluate", unit="job", enabled=progress) as bar:
         for job, arrays in _execute(pending, n_jobs, scheduler):
             write_result(result_path(runs_dir, job), params[job.key], arrays)
             bar.set_postfix_str(job.key, refresh=False)

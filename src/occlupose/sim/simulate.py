@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from ..progress import progress as progress_bar
 
 from ..camera import Camera, Intrinsics, look_at_transform
 from ..grid import GridBox
@@ -287,7 +287,7 @@ def simulate(scenario: Scenario, out_dir, progress: bool = True, max_frames: int
     box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
     visible = np.zeros((n, len(sim.cameras), len(sim.people), len(SIM_JOINTS)), dtype=bool)
     with SequenceWriter(out, scenario.fps, sim.cameras, box) as writer:
-        for frame in tqdm(range(n), desc=f"simulating {scenario.name}", disable=not progress, unit="frame"):
+        for frame in progress_bar(range(n), desc=f"simulating {scenario.name}", enabled=progress, unit="frame"):
             truth = sim.render_frame(frame)
             writer.write_frame(truth.depth_m)
             for name, mask in truth.masks.items():
@@ -333,6 +333,6 @@ def simulate_many(jobs, n_jobs: int = 1, progress: bool = True) -> list[Path]:
     with ProcessPoolExecutor(min(int(n_jobs), len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [pool.submit(_simulate_job, job) for job in jobs]
         folders = []
-        for future in tqdm(futures, desc="simulating", disable=not progress, unit="scene"):
+        for future in progress_bar(futures, desc="simulating", enabled=progress, unit="scene"):
             folders.append(Path(future.result()))
     return folders

@@ -226,7 +226,7 @@ def view_sequence(sequence_dir, poses=None, save=None, config=None, options: Vie
     (None: the defaults). Stages 1-2 run without the tracker's still-person feedback, so a person who
     keeps still fades into the background here sooner than during tracking.
     """
-    from tqdm import tqdm
+    from ..progress import progress as progress_bar
 
     from ..io import open_sequence
     from ..pipeline import Segmenter, grid_box_from_depth
@@ -238,7 +238,7 @@ def view_sequence(sequence_dir, poses=None, save=None, config=None, options: Vie
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     segmenter = Segmenter(reader.cameras, box, config.grid, config.labelling)
     with RerunLogger(reader.cameras, box, save, reader.groundtruth(), options) as logger:
-        for frame in tqdm(reader, total=len(reader), desc="stages 1-2 to rerun", disable=not progress):
+        for frame in progress_bar(reader, total=len(reader), desc="stages 1-2 to rerun", enabled=progress, unit="frame"):
             seg = segmenter.step(frame.depth_m, frame.index, frame.timestamp_s)
             logger.log_frame(frame.index, frame.timestamp_s, frame.depth_m, segmenter.grid, seg.labels, people.get(frame.index, ()))
         return logger.n_frames
