@@ -344,35 +344,25 @@ def test_corrupt_or_stale_results_are_recomputed(reference, suite, tmp_path):
     assert read_result(out / "runs" / f"{SEQUENCES[0]}__ours__run0.npz").params["config"]["n_particles"] == 31
 
 
-def test_a_result_stored_before_a_key_that_is_unset_existed_is_still_up_to_date(reference, tmp_path):
-    path = reference / "runs" / f"{SEQUENCES[0]}__apf__run0.npz"
-    stored = read_result(path).params
-    assert stored["resolved"]["filter"] == {"kind": "APF", "n_particles": 30, "n_layers": 2, "survival": 0.5}
-    assert _up_to_date(path, stored) and not _up_to_date(path, {**stored, "seed": stored["seed"] + 1})
-    new_keys = ("survival", "search_hidden_legs")
-    for method in ("apf", "ours"):
-        # a result as occlupose wrote it before those keys and ``resolved`` existed
-        path = reference / "runs" / f"{SEQUENCES[0]}__{method}__run0.npz"
-        result = read_result(path)
-        old = {k: v for k, v in result.params.items() if k != "resolved"}
-        old["config"] = {k: v for k, v in old["config"].items() if k not in new_keys}
-        arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
-        copy = write_result(tmp_path / path.name, old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
-                                                        "skipped_frames": result.skipped_frames})
-        # APF's preset is what it was (Deutscher's 0.5): still up to date; OURS' changed (0.3): stale
-        assert _up_to_date(copy, result.params) == (method == "apf")
-    # a key of a section added later (LATER_KEYS), at the value that does what the code did before
+def test_a_result_of_an_earlier_version_is_recomputed_and_an_unset_key_still_matches(reference, tmp_path):
+    """No compatibility shims (issue 22): a result stored without ``resolved`` or without a key the
+    configuration now has is stale; an unset (None) key matches a result stored with it unset."""
     path = reference / "runs" / f"{SEQUENCES[0]}__apf__run0.npz"
     result = read_result(path)
-    old = json.loads(json.dumps(result.params))
-    del old["config"]["occlusion"]["track_hidden_torso"]
+    stored = result.params
+    assert stored["resolved"]["filter"] == {"kind": "APF", "n_particles": 30, "n_layers": 2, "survival": 0.5}
+    assert _up_to_date(path, stored) and not _up_to_date(path, {**stored, "seed": stored["seed"] + 1})
     arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
-    copy = write_result(tmp_path / "later.npz", old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
-                                                     "skipped_frames": result.skipped_frames})
-    assert _up_to_date(copy, result.params)
-    changed = json.loads(json.dumps(result.params))
-    changed["config"]["occlusion"]["track_hidden_torso"] = True
-    assert not _up_to_date(copy, changed) and not _up_to_date(path, changed)
+    arrays = {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids), "skipped_frames": result.skipped_frames}
+    no_resolved = {k: v for k, v in stored.items() if k != "resolved"}
+    assert not _up_to_date(write_result(tmp_path / "old.npz", no_resolved, arrays), stored)
+    older = json.loads(json.dumps(stored))
+    del older["config"]["occlusion"]["track_hidden_torso"]
+    assert not _up_to_date(write_result(tmp_path / "older.npz", older, arrays), stored)
+    unset = json.loads(json.dumps(stored))
+    unset["config"]["n_layers"] = None
+    assert _up_to_date(write_result(tmp_path / "unset.npz", unset, arrays), {**unset, "config": {
+        k: v for k, v in unset["config"].items() if k != "n_layers"}})
 
 
 def test_an_unset_occlusion_aware_matches_a_result_that_wrote_out_what_it_stands_for(reference, tmp_path):

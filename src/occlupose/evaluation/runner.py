@@ -315,43 +315,17 @@ def _handles_occlusion(config: dict, method) -> bool:
     return method == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
 
 
-def _legacy_resolved(params: dict) -> dict:
-    """``resolved`` for a result stored before params recorded it (occlupose before the survival
-    rate and the leg search were configurable): the presets then (every annealed filter at
-    Deutscher's 0.5) and no leg search, with the stored configuration's overrides."""
-    from ..filters import APF, PS, Combined
-
-    config, method = params.get("config", {}), params.get("method")
-    presets = {"ours": Combined(200, 5, 0.5), "apf": APF(200, 10, 0.5), "ps": PS(2000)}
-    if method not in presets:
-        return {}
-    overrides = {k: config[k] for k in ("n_particles", "n_layers", "survival")
-                 if config.get(k) is not None and hasattr(presets[method], k)}
-    return _resolved(dataclasses.replace(presets[method], **overrides), _handles_occlusion(config, method), "never")
-
-
-#: Keys of a configuration section added after results were stored, with the value that does what
-#: the code did before they existed: a result stored without the key matches a configuration that
-#: holds that value (any other value is a changed parameter).
-LATER_KEYS = {("occlusion", "track_hidden_torso"): False}
-
-
 def _comparable(params: dict) -> dict:
-    """``params`` as compared on resume: the configuration's unset (None) keys dropped, so a result
-    stored before such a key existed still matches while the key stays unset; what unset keys
-    stood for is compared in ``resolved`` (filled in by :func:`_legacy_resolved` for older results);
-    the :data:`LATER_KEYS` at their earlier behaviour dropped likewise."""
+    """``params`` as compared on resume: the configuration's unset (None) keys dropped (what they
+    stood for is compared in ``resolved``). A result stored by a version of occlupose whose
+    parameters differ from this one's (a key added or gone, no ``resolved``) is recomputed."""
     config = {k: v for k, v in params.get("config", {}).items() if v is not None}
     likelihood = config.get("likelihood")
     if isinstance(likelihood, dict) and likelihood.get("occlusion_aware", False) is None:
         # unset: what it stands for (TrackerConfig.likelihood_params), so a result stored with the
         # value written out matches; results stored before it could be unset hold it written out
         config["likelihood"] = {**likelihood, "occlusion_aware": _handles_occlusion(config, params.get("method"))}
-    for (section, key), value in LATER_KEYS.items():
-        if isinstance(config.get(section), dict) and config[section].get(key, value) == value:
-            config[section] = {k: v for k, v in config[section].items() if k != key}
-    resolved = params["resolved"] if "resolved" in params else _legacy_resolved(params)
-    return {**params, "config": config, "resolved": resolved}
+    return {**params, "config": config, "resolved": params.get("resolved")}
 
 
 def _up_to_date(path: Path, params: dict) -> bool:
