@@ -29,14 +29,21 @@ SEED = 11
 FAST = dict(n_particles=40, n_layers=2)
 
 
-def _scenario():
-    base = {"name": "dark_top", "duration_s": 6.0, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
+def _dark_scenario(name: str, duration_s: float, clothing: str, stream: int, start_xy, moves):
+    """One person (1.75 m) in dark ``clothing`` in a 6 x 5 m room before one Kinect v1 that reads the
+    walls; ``moves(choreography)`` gives their motion from ``start_xy``."""
+    base = {"name": name, "duration_s": duration_s, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
             "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
     draft = parse_scenario(base, base["name"])
-    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, 0]), (0.6, 3.3), 0.0)
-    person.walk((5.4, 3.3), speed=0.8)
-    people = [{"id": 1, "dark_clothing": "top", "segments": person.segments}]
+    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, stream]), start_xy, 0.0)
+    moves(person)
+    people = [{"id": 1, "dark_clothing": clothing, "segments": person.segments}]
     return parse_scenario({**base, "people": people}, base["name"])
+
+
+def _scenario():
+    """A dark top: a person walks across the room."""
+    return _dark_scenario("dark_top", 6.0, "top", 0, (0.6, 3.3), lambda person: person.walk((5.4, 3.3), speed=0.8))
 
 
 @pytest.fixture(scope="module")
@@ -87,14 +94,8 @@ def test_the_papers_occlusion_test_pauses_the_same_person(runs):
 
 def _trousers_scenario():
     """Dark trousers: a person walks in front of a wall the sensor reads, then stands still."""
-    base = {"name": "dark_trousers", "duration_s": 4.0, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
-            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
-    draft = parse_scenario(base, base["name"])
-    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, 1]), (1.2, 3.3), 0.0)
-    person.walk((2.8, 3.3), speed=0.8)
-    person.idle(3.0)
-    people = [{"id": 1, "dark_clothing": "trousers", "segments": person.segments}]
-    return parse_scenario({**base, "people": people}, base["name"])
+    return _dark_scenario("dark_trousers", 4.0, "trousers", 1, (1.2, 3.3),
+                          lambda person: person.walk((2.8, 3.3), speed=0.8).idle(3.0))
 
 
 def test_legs_the_sensor_cannot_read_stand_on_the_floor():

@@ -471,6 +471,21 @@ def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would(
     assert scorer._bases is not bases
 
 
+def _blob_taken_for_a_person(end_xy, end_frame: int):
+    """A person-sized blob walking from (-1, 0.5) to ``end_xy`` over ``end_frame`` frames (10 fps, 6 s
+    rendered), tracked until the tracker takes it for a person. Returns the scene, the tracker and
+    the next frame."""
+    blob = Blob((-1.0, 0.5), end_xy, start_frame=0, end_frame=end_frame, height_m=1.75, radius_m=0.2)
+    scene = Scene((CAM,), ROOM, (blob,), n_frames=60)
+    tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+    frame = 0
+    while not tracker.people and frame < 40:
+        tracker.step(scene.render(frame), frame)
+        frame += 1
+    assert tracker.people, "the blob was never taken for a person"
+    return scene, tracker, frame
+
+
 @pytest.mark.parametrize("astray_s", [1.0, 1e9])
 def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astray_s, monkeypatch):
     """A body 1.5 m from its label (it followed a phantom, or the fragment it was built from) is
@@ -479,14 +494,7 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
     import occlupose.tracker as tracker_module
 
     monkeypatch.setattr(tracker_module, "ASTRAY_S", astray_s)
-    blob = Blob((-1.0, 0.5), (0.0, 0.5), start_frame=0, end_frame=10, height_m=1.75, radius_m=0.2)
-    scene = Scene((CAM,), ROOM, (blob,), n_frames=60)
-    tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
-    frame = 0
-    while not tracker.people and frame < 40:
-        tracker.step(scene.render(frame), frame)
-        frame += 1
-    assert tracker.people, "the blob was never taken for a person"
+    scene, tracker, frame = _blob_taken_for_a_person(end_xy=(0.0, 0.5), end_frame=10)
     person = next(iter(tracker.people.values()))
     away = np.array([1.5, 0.0, 0.0])
     person.pose = person.pose + np.concatenate([away, np.zeros(22)])
@@ -506,14 +514,7 @@ def test_a_body_that_explains_its_pixels_poorly_for_a_second_is_started_again(ag
     import occlupose.tracker as tracker_module
     from occlupose.hypotheses import Likelihood
 
-    blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=60, height_m=1.75, radius_m=0.2)
-    scene = Scene((CAM,), ROOM, (blob,), n_frames=60)
-    tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
-    frame = 0
-    while not tracker.people and frame < 40:
-        tracker.step(scene.render(frame), frame)
-        frame += 1
-    assert tracker.people, "the blob was never taken for a person"
+    scene, tracker, frame = _blob_taken_for_a_person(end_xy=(1.0, 0.5), end_frame=60)
     starts = []
     ours = PersonTracker._start
     monkeypatch.setattr(PersonTracker, "_start", lambda self, *a, **k: (starts.append(frame), ours(self, *a, **k))[1])

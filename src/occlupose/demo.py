@@ -19,11 +19,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from .progress import progress as progress_bar
 
 from .io import open_sequence
 from .io.results import PosesWriter
 from .joints import JOINT_NAMES
+from .progress import progress as progress_bar
 from .sim.scenario import Scenario, parse_scenario
 from .sim.simulate import simulate
 from .sim.skeleton import BodyDimensions

@@ -73,6 +73,15 @@ def joint_visibility(parts_visible: np.ndarray) -> np.ndarray:
     return np.asarray(parts_visible)[list(JOINT_PART)]
 
 
+def _image_pixels(camera, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``points (N, 3)`` world -> ``(ok, pix, z)``: ``ok (N,)`` in front of the camera and inside its
+    image, ``pix (ok.sum(), 2)`` the nearest pixel (column, row) of those, ``z (N,)`` their depths."""
+    uv, z = camera.project(points)
+    h, w = camera.shape
+    ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
+    return ok, np.rint(uv[ok]).astype(int), z
+
+
 def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float = 0.8, masks: dict | None = None,
                  label_id: int | None = None, unknown: dict | None = None) -> np.ndarray:
     """``spheres : (P, n, 4)`` centres and radii -> ``(P, n)`` bool: seen by at least one camera.
@@ -99,10 +108,7 @@ def spheres_seen(spheres: np.ndarray, grid: OccupancyGrid, surface_offset: float
         own_mask = masks is not None and label_id is not None and camera.name in masks
         blank = unknown is not None and camera.name in unknown
         if own_mask or blank:
-            uv, z = camera.project(centres + surface_offset * radii * towards)
-            h, w = camera.shape
-            ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
-            pix = np.rint(uv[ok]).astype(int)
+            ok, pix, _ = _image_pixels(camera, centres + surface_offset * radii * towards)
             own = np.zeros(len(centres), dtype=bool)
             if own_mask:
                 own[ok] = masks[camera.name][pix[:, 1], pix[:, 0]] == label_id
@@ -125,10 +131,7 @@ def spheres_read(spheres: np.ndarray, cameras, depth_m: dict) -> tuple[np.ndarra
     read = np.zeros(len(centres), dtype=bool)
     reading = np.zeros(len(centres), dtype=bool)
     for camera in cameras:
-        uv, z = camera.project(centres)
-        h, w = camera.shape
-        ok = (z > 0) & np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
-        pix = np.rint(uv[ok]).astype(int)
+        ok, pix, z = _image_pixels(camera, centres)
         measured = np.asarray(depth_m[camera.name])[pix[:, 1], pix[:, 0]]
         inside_any |= ok
         reading[ok] |= measured > 0

@@ -15,13 +15,13 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from ..progress import progress as progress_bar
 
 from ..camera import Camera, Intrinsics, look_at_transform
 from ..grid import GridBox
 from ..io.depth_png import write_depth_png
 from ..io.sequence import GroundTruth, SequenceWriter, _atomic_write_text
 from ..joints import JOINT_NAMES, N_JOINTS
+from ..progress import progress as progress_bar
 from .body import body_primitives, joint_radii
 from .render import Primitives, render
 from .scenario import Scenario, ScenarioError, Segment
