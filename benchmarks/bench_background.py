@@ -21,7 +21,7 @@ import numba
 
 from occlupose.evaluation.background import (TUNED, SubtractorParams, TUNING_SEQUENCES, background_behaviours, background_table_markdown,
                                              behaviour_table_markdown, chair_scenario, compare_background, tune_subtractor)
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.sim.simulate import simulate
 from occlupose.sim.suite import suite_scenarios
 
@@ -30,7 +30,7 @@ from bench_stages12 import cpu_name
 
 def rendered(folder: Path, scenario) -> bool:
     try:
-        return len(open_sequence(folder)) == scenario.n_frames and (folder / "masks").is_dir()
+        return len(open_recording(folder)) == scenario.n_frames and (folder / "masks").is_dir()
     except ValueError:
         return False
 

@@ -16,14 +16,14 @@ import numpy as np
 from scipy import ndimage
 
 from occlupose.grid import MOVING
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.labelling import LabellingParams, find_components
 from occlupose.pipeline import Segmenter
 
 
 def main(path: str) -> None:
     numba.set_num_threads(1)
-    reader = open_sequence(path)
+    reader = open_recording(path)
     seg = Segmenter(reader.cameras, reader.info.grid)
     gaps = (0.0, LabellingParams().stack_gap_m)
     seconds, counts = dict.fromkeys(gaps, 0.0), []

@@ -28,7 +28,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.tracker import Tracker, TrackerConfig
 
 from bench_stages12 import cpu_name
@@ -75,7 +75,7 @@ def main() -> None:
                         help="OURS with pixel strides F (subsample) and C (coarse_subsample), e.g. 8/8")
     args = parser.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
-    one = open_sequence(sequence("seq12_no_occlusion", args.cache))
+    one = open_recording(sequence("seq12_no_occlusion", args.cache))
     one_frames = list(one)
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores, numba {numba.__version__} with {numba.get_num_threads()} threads; "
           f"640x480, {len(one_frames)} frames")
@@ -99,7 +99,7 @@ def main() -> None:
         for particles in (50, 100, 400):
             ms, n = timed(one, one_frames, dataclasses.replace(base, n_particles=particles), 1)
             print(row(f"ours, {particles} particles x 5 layers, 1 person", ms, n), flush=True)
-        two = open_sequence(sequence("seq14_two_people_crossing", args.cache))
+        two = open_recording(sequence("seq14_two_people_crossing", args.cache))
         ms, n = timed(two, list(two), base, 2)
         print(row("ours, paper settings, 2 people (seq14)", ms, n), flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -47,8 +47,8 @@ def main() -> None:
         t2 = time.perf_counter()
     target_min = 5.0 if args.quick else 30.0 * args.count / 40
     total = (t2 - t0) / 60
-    print(f"| scenes | seconds each | jobs | draw | render | camera frames | frames/s | total | target |")
-    print(f"|---|---|---|---|---|---|---|---|---|")
+    print("| scenes | seconds each | jobs | draw | render | camera frames | frames/s | total | target |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(f"| {args.count} | {scenes[0].scenario.duration_s:g} | {args.jobs} | {t1 - t0:.0f} s | {(t2 - t1) / 60:.1f} min | {frames} | "
           f"{frames / (t2 - t1):.1f} | {total:.1f} min | <= {target_min:g} min: {'met' if total <= target_min else 'NOT met'} |")
 

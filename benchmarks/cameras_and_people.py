@@ -32,9 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
+from occlupose.body import LEG_PARTS
+
 TWO_CAMERAS = "seq15_two_cameras_behind_couch"
 TWO_PEOPLE = "seq14_two_people_crossing"
-LEG_PARTS = (6, 7, 8, 9)  # left thigh, left shin, right thigh, right shin (occlupose.body.PART_NAMES)
 
 
 def one_camera_copy(sequence: Path, camera: str, out: Path) -> Path:
@@ -62,16 +63,16 @@ def track(sequence: str, seed: int, reference: str) -> dict:
     import numba
 
     from occlupose.evaluation.runner import in_view, match_people
-    from occlupose.io import open_sequence
+    from occlupose.io import open_recording
     from occlupose.joints import N_JOINTS
     from occlupose.pipeline import grid_box_from_depth
     from occlupose.tracker import Tracker, TrackerConfig
 
     numba.set_num_threads(1)
-    reader = open_sequence(sequence)
+    reader = open_recording(sequence)
     truth = reader.groundtruth().positions_m
     frames, people = truth.shape[:2]
-    present = np.isfinite(truth).all(axis=-1).any(axis=-1) & in_view(open_sequence(reference).cameras, truth)
+    present = np.isfinite(truth).all(axis=-1).any(axis=-1) & in_view(open_recording(reference).cameras, truth)
     error = np.full((frames, people), np.nan)
     ids = np.full((frames, people), -1)
     legs = np.full((frames, people, len(LEG_PARTS)), np.nan)

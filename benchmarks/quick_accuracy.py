@@ -53,11 +53,11 @@ def track(folder: str, method: str, seed: int, config_file: str | None = None) -
     import numba
 
     numba.set_num_threads(1)
-    from occlupose.io import open_sequence
+    from occlupose.io import open_recording
     from occlupose.config import load_config
     from occlupose.tracker import Tracker, TrackerConfig
 
-    reader = open_sequence(Path(folder))
+    reader = open_recording(Path(folder))
     truth = reader.groundtruth()
     config = dataclasses.replace(load_config(config_file) if config_file else TrackerConfig(), method=method)
     tracker = Tracker(reader.cameras, reader.info.grid, config, seed=seed, fps=reader.info.fps)

@@ -12,7 +12,7 @@ import pytest
 from occlupose.cli import main
 from occlupose.demo import demo_scenario, print_summary, run_demo
 from occlupose.grid import GridBox, HMMParams, ObservationParams
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.pipeline import Segmenter
 from occlupose.scene import demo_scene
 
@@ -67,7 +67,7 @@ def test_the_demo_writes_poses_and_scores_them_against_the_ground_truth(demo):
             assert segments.shape == (10, 2, 3) and radii.shape == (10, 2) and (radii > 0).all()
             # the parts join at the joints: the left upper arm runs shoulder -> elbow, the right shin knee -> ankle
             assert np.allclose(segments[2], joints[[3, 4]], atol=2e-4) and np.allclose(segments[9], joints[[13, 14]], atol=2e-4)
-    truth = open_sequence(out / "scene").groundtruth().positions_m[:, 0]
+    truth = open_recording(out / "scene").groundtruth().positions_m[:, 0]
     errors = _naive_errors(lines, truth)
     assert len(errors) == summary["frames_scored"] == summary["frames_tracked"]
     assert math.isfinite(summary["mean_joint_error_cm"]) and summary["mean_joint_error_cm"] == round(100 * errors.mean(), 2)
@@ -153,7 +153,7 @@ def test_off_a_terminal_a_stage_reports_one_line_and_a_skipped_frame_once(demo, 
     import shutil
     import warnings
 
-    from occlupose.io.sequence import SkippedFrameWarning
+    from occlupose.io import SkippedFrameWarning
 
     out, _ = demo
     scene = tmp_path / "scene"

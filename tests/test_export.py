@@ -368,3 +368,29 @@ def test_track_format_refuses_an_existing_export_before_tracking(tracked, capsys
     assert main([*argv, "--format", "xml"]) == 2
     assert "expected an export format among csv, bvh, c3d, got 'xml'" in capsys.readouterr().err
     assert not (root / "again.jsonl").exists() and (root / "again.csv").read_text() == "keep"
+
+
+def test_one_pose_record_written_by_the_tracker_and_read_back(tmp_path):
+    """The tracker's PersonPose, written by PosesWriter and read by read_poses, is the same record to the
+    file's rounding (4 decimals for metres, 5 for radians): one record for both directions."""
+    from occlupose.io.results import PosesWriter
+    from occlupose.pose import PersonPose
+    from occlupose.tracker import FrameEstimate
+
+    rng = np.random.default_rng(3)
+    shape = SHAPES[1]
+    pose = _random_poses(rng, 1)[0]
+    body = forward_kinematics(pose[None], shape)
+    written = PersonPose(4, body.joints[0], rng.random(15) < 0.5, pose, 0.73125, False, rng.random(10) < 0.5,
+                         body.segments[0], shape.radii())
+    path = tmp_path / "poses.jsonl"
+    with PosesWriter(path) as out:
+        out.write(FrameEstimate(12, 0.4, (written,), {}))
+    (read,) = read_poses(path).frames[0].people
+    assert type(read) is PersonPose and read.id == 4 and read.paused is False
+    for name, tol in (("joints_m", 5e-5), ("segments_m", 5e-5), ("radii_m", 5e-5), ("pose", 5e-6)):
+        np.testing.assert_allclose(getattr(read, name), getattr(written, name), atol=tol, err_msg=name)
+    np.testing.assert_array_equal(read.joints_visible, written.joints_visible)
+    np.testing.assert_array_equal(read.parts_visible, written.parts_visible)
+    assert read.confidence == pytest.approx(0.7312, abs=1e-4)
+    assert PersonPose.from_dict(read.as_dict()).as_dict() == read.as_dict()

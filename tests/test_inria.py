@@ -18,7 +18,7 @@ from occlupose.io.inria import (
     rigid_from_affine,
     world_from_qualisys_mm,
 )
-from occlupose.io.sequence import SkippedFrameWarning, open_sequence
+from occlupose.io import SkippedFrameWarning, open_recording
 from occlupose.joints import JOINT_INDEX, JOINT_NAMES
 
 H, W = 480, 640
@@ -320,8 +320,8 @@ def test_rigid_from_affine_rejects_bad_input():
 
 
 # ----------------------------------------------------------------------------------- integration
-def test_open_sequence_picks_the_inria_reader(sequence):
-    reader = open_sequence(sequence, strict=True)
+def test_open_recording_picks_the_inria_reader(sequence):
+    reader = open_recording(sequence, strict=True)
     assert isinstance(reader, InriaSequenceReader)
     assert reader.strict and reader.folder == sequence
 
@@ -333,7 +333,7 @@ def test_nothing_is_written_into_the_folder(tmp_path):
         return sorted((str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*"))
 
     before = listing()
-    reader = open_sequence(folder)
+    reader = open_recording(folder)
     list(reader)
     reader.groundtruth()
     reader.frame(1)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from occlupose.cli import main
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.io.realsense import (NO_DEVICE, RealSenseError, RealSenseSource, camera_from_intrinsics,
                                     depth_from_depth_frame, frame_from_depth_frame)
 from occlupose.io.rosbag import CameraPose
@@ -156,7 +156,7 @@ def test_the_loop_stops_cleanly_on_an_error_an_early_end_or_a_silent_source(sequ
 def test_replay_plays_the_recording_at_its_frame_rate(sequence_dir):
     import time
 
-    reader = open_sequence(sequence_dir)
+    reader = open_recording(sequence_dir)
     started = time.monotonic()
     frames = list(ReplaySource(sequence_dir, speed=4.0).frames())
     assert time.monotonic() - started >= 0.9 * 0.9 / 4.0  # waits at least the recording's 0.9 s, sped up 4 times
@@ -170,7 +170,7 @@ def test_replay_plays_the_recording_at_its_frame_rate(sequence_dir):
 
 # ----------------------------------------------------------------------------------- record
 def _same_frames(recorded_dir, original_dir):
-    recorded, original = open_sequence(recorded_dir), open_sequence(original_dir)
+    recorded, original = open_recording(recorded_dir), open_recording(original_dir)
     by_time = {round(t, 6): i for i, t in enumerate(original.timestamps_s)}
     assert recorded.cameras[0].T_world_camera.tolist() == original.cameras[0].T_world_camera.tolist()
     assert recorded.cameras[0].intrinsics == original.cameras[0].intrinsics and recorded.info.fps == original.info.fps

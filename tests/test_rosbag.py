@@ -16,7 +16,7 @@ import pytest
 from occlupose.camera import Camera, Intrinsics
 from occlupose.cli import main
 from occlupose.errors import DepthImageError
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.io.rosbag import CameraPose, RosbagError, RosbagReader, fit_floor, FloorFit, is_rosbag, place_camera
 
 pytest.importorskip("rosbags")
@@ -33,7 +33,7 @@ DISTORTION = (0.05, -0.01, 0.001, -0.002, 0.0005)
 @pytest.fixture(scope="module")
 def sequence(small_demo_dir):
     """The demo scene's first second at 10 fps through a 160 x 120 camera (10 frames; tests/conftest.py)."""
-    return open_sequence(small_demo_dir)
+    return open_recording(small_demo_dir)
 
 
 # ----------------------------------------------------------------------------------- writing bags
@@ -96,7 +96,7 @@ def test_bags_read_back_like_the_sequence(sequence, tmp_path, ros, encoding, sto
     plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}.get(storage)
     path = write_bag(tmp_path / ("depth.bag" if ros == 1 else "depth"), sequence, ros, encoding, storage=plugin,
                      big_endian=big_endian)
-    reader = open_sequence(path)
+    reader = open_recording(path)
     assert isinstance(reader, RosbagReader) and reader.topic == TOPIC and reader.info_topic == INFO
     assert len(reader) == len(sequence) == 10 and reader.groundtruth() is None
     np.testing.assert_allclose(reader.timestamps_s, sequence.timestamps_s, rtol=0, atol=1e-9)
@@ -119,7 +119,7 @@ def test_a_ros2_storage_file_opens_its_folder(sequence, tmp_path):
     path = write_bag(tmp_path / "bag2", sequence, ros=2)
     (storage,) = path.glob("*.db3")
     assert is_rosbag(storage) and is_rosbag(path) and not is_rosbag(tmp_path)
-    assert len(open_sequence(storage)) == 10
+    assert len(open_recording(storage)) == 10
 
 
 def test_record_times_replace_header_stamps_that_do_not_increase(sequence, tmp_path):
@@ -133,7 +133,7 @@ def test_several_depth_topics_need_topic(sequence, tmp_path):
     path = write_bag(tmp_path / "two.bag", sequence, topics=(TOPIC, "/camera/depth/image_rect_raw"))
     with pytest.raises(RosbagError, match=r"several depth topics, choose one with --topic: "
                                           r"/camera/depth/image_raw, /camera/depth/image_rect_raw"):
-        open_sequence(path)
+        open_recording(path)
     assert RosbagReader(path, topic="/camera/depth/image_rect_raw").topic == "/camera/depth/image_rect_raw"
     with pytest.raises(RosbagError, match=r"expected --topic among the image topics \[.*\], got '/nope'"):
         RosbagReader(path, topic="/nope")

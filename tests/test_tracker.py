@@ -14,7 +14,13 @@ from occlupose.grid import GridBox, OccupancyGrid
 from occlupose.labelling import Labeller
 from occlupose.occlusion import JOINT_PART, PartVisibility, spheres_seen
 from occlupose.scene import Blob, Box, Scene
-from occlupose.tracker import LEG_PARTS, PersonTracker, Tracker, TrackerConfig
+from occlupose.body import LEG_PARTS, LIMB_DOFS
+from occlupose.lifecycle import acquisition, recovery
+from occlupose.lifecycle.acquisition import velocity, walking_heading
+from occlupose.lifecycle.sizing import GROW_FRAMES, BodySize, initial_body
+from occlupose.person import PersonTracker, floor_leg_angles
+from occlupose.scoring import DIFFUSION, Scorer, active_dofs, floor_penetration, state_model
+from occlupose.tracker import Tracker, TrackerConfig
 
 CAM = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
 ROOM = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
@@ -142,7 +148,6 @@ def test_a_leg_more_unread_than_read_is_not_searched():
 
 
 def test_floor_penetration_counts_what_is_under_the_floor():
-    from occlupose.tracker import floor_penetration
 
     shape = BodyShape()
     radii = shape.radii()
@@ -228,44 +233,42 @@ def test_the_configuration_and_the_tracker_reject_bad_values():
 
 
 def _history(n, step_m, cells=400, top=1.8, across=0.55, dt_s=0.0):
-    """Rows as :meth:`Tracker._observe` makes them; ``dt_s`` 0: no timestamps (all 0)."""
+    """Rows as :func:`acquisition.observe` makes them; ``dt_s`` 0: no timestamps (all 0)."""
     return [np.array([0.1 + i * step_m, 0.5, top, across, cells, i * dt_s]) for i in range(n)]
 
 
 def test_the_walking_direction_uses_the_recording_frame_rate_and_formed_labels_only():
-    at_30 = Tracker([CAM], BOX, TrackerConfig(), fps=30.0)
-    at_5 = Tracker([CAM], BOX, TrackerConfig(), fps=5.0)
+    cells = TrackerConfig().min_person_cells
     walking = _history(6, 0.03)  # 3 cm a frame: 0.9 m/s at 30 fps, 0.15 m/s at 5 fps
-    assert at_30._heading(walking) == pytest.approx(0.0, abs=1e-9)
-    assert at_5._heading(walking) is None  # too slow to tell at 5 fps
+    assert walking_heading(walking, cells, 30.0) == pytest.approx(0.0, abs=1e-9)
+    assert walking_heading(walking, cells, 5.0) is None  # too slow to tell at 5 fps
     forming = _history(6, 0.03, cells=50)  # a label still growing is not a walking person yet
-    assert at_30._heading(forming) is None
+    assert walking_heading(forming, cells, 30.0) is None
 
 
 def test_the_walking_speed_counts_the_frames_a_live_source_dropped():
     """A live source that keeps one frame in three (processed frames 0.1 s apart at a nominal 30 fps)."""
-    at_30 = Tracker([CAM], BOX, TrackerConfig(), fps=30.0)
+    cells = TrackerConfig().min_person_cells
     slow = _history(6, 0.02, dt_s=0.1)  # 0.2 m/s over the timestamps, 0.6 m/s by frame count at 30 fps
-    assert at_30._velocity(slow) == pytest.approx([0.2, 0.0])
-    assert at_30._heading(slow) is None
-    assert at_30._heading(_history(6, 0.02)) == pytest.approx(0.0, abs=1e-9)  # no timestamps: 30 fps is believed
-    assert at_30._heading(_history(6, 0.04, dt_s=0.1)) == pytest.approx(0.0, abs=1e-9)  # 0.4 m/s
-    assert at_30._velocity(_history(1, 0.02, dt_s=0.1)).tolist() == [0.0, 0.0]
+    assert velocity(slow, 30.0) == pytest.approx([0.2, 0.0])
+    assert walking_heading(slow, cells, 30.0) is None
+    assert walking_heading(_history(6, 0.02), cells, 30.0) == pytest.approx(0.0, abs=1e-9)  # no timestamps: 30 fps is believed
+    assert walking_heading(_history(6, 0.04, dt_s=0.1), cells, 30.0) == pytest.approx(0.0, abs=1e-9)  # 0.4 m/s
+    assert velocity(_history(1, 0.02, dt_s=0.1), 30.0).tolist() == [0.0, 0.0]
 
 
 def test_the_body_is_sized_from_the_label_unless_configured():
-    tracker = Tracker([CAM], BOX, TrackerConfig())
+    config, res = TrackerConfig(), BOX.resolution_m
     rows = _history(5, 0.0, top=1.80, across=0.52) + _history(1, 0.0, cells=50, top=0.9, across=0.2)  # one forming frame
-    shape = tracker._body(rows)
+    shape = initial_body(rows, config, res)
     assert shape == BodyShape.from_dimensions(1.80 + 0.025, 0.52 - 0.10)
-    wide = tracker._body(_history(6, 0.0, top=1.80, across=1.2))  # a walking label, widened by the stride
+    wide = initial_body(_history(6, 0.0, top=1.80, across=1.2), config, res)  # a walking label, widened by the stride
     assert wide == BodyShape.from_dimensions(1.825, 1.15 * 0.259 * 1.825)
-    fixed = Tracker([CAM], BOX, TrackerConfig(body_height_m=1.6, body_width_m=0.4))._body(rows)
+    fixed = initial_body(rows, TrackerConfig(body_height_m=1.6, body_width_m=0.4), res)
     assert fixed == BodyShape.from_dimensions(1.6, 0.4)
 
 
 def test_hidden_legs_stand_on_the_floor_under_the_pelvis():
-    from occlupose.tracker import floor_leg_angles
 
     shape = BodyShape.from_dimensions(1.75)
     for root_z, pitch in ((shape.standing_pelvis_height_m, 0.0), (0.55, 0.0), (0.50, 0.2)):
@@ -282,9 +285,8 @@ def test_hidden_legs_stand_on_the_floor_under_the_pelvis():
 
 
 def test_the_diffusion_scale_scales_the_motion_model_and_the_start_spread():
-    from occlupose.tracker import DIFFUSION, _state_model
 
-    np.testing.assert_allclose(_state_model(0.5).sigma, 0.5 * DIFFUSION)
+    np.testing.assert_allclose(state_model(0.5).sigma, 0.5 * DIFFUSION)
     with pytest.raises(ValueError, match="diffusion_scale"):
         TrackerConfig(diffusion_scale=0.0)
     # the same seed and scale give the same poses; another scale, other poses
@@ -343,7 +345,6 @@ def test_a_person_started_again_after_a_pause_keeps_the_facing_it_had():
 def test_the_torso_yaw_is_searched_only_while_some_limb_is():
     """A round torso and head show no facing: without a limb the yaw is left as it is."""
     from occlupose.body import DOF_INDEX, PART_DOFS
-    from occlupose.tracker import active_dofs
 
     every = np.ones(N_PARTS, bool)
     assert active_dofs(every).tolist() == list(range(25))
@@ -356,10 +357,9 @@ def test_the_torso_yaw_is_searched_only_while_some_limb_is():
     assert active_dofs(one_forearm).tolist() == sorted(list(range(9)) + list(PART_DOFS[3]))
     # the filter keeps the yaw column as it was, whatever the weights say of it
     from occlupose.filters import Combined, ParticleFilter
-    from occlupose.tracker import _state_model
 
     rng = np.random.default_rng(0)
-    particles = ParticleFilter(_state_model(1.0), Combined(30, 2, 0.3))
+    particles = ParticleFilter(state_model(1.0), Combined(30, 2, 0.3))
     particles.init(np.zeros(25), np.full(25, 0.2), rng)
     before = particles.particles.copy()
     estimate = particles.step(lambda x, dofs: -np.abs(x[:, 3]) - np.abs(x[:, 0]), rng, active=active_dofs(torso_and_head))
@@ -380,7 +380,7 @@ def test_a_scaled_body_keeps_its_build_and_from_dimensions_is_its_standing_heigh
 
 
 def _grow_fixture(head_top_m, beside_top_m=None, height=1.3):
-    """A person 'self' for PersonTracker.grow, one label whose column over the head (at x = y = 0)
+    """A person and their BodySize for BodySize.grow, one label whose column over the head (at x = y = 0)
     reaches ``head_top_m`` and, 20 cm beside it, a raised hand reaching ``beside_top_m``."""
     from occlupose.labelling import Label, LabelFrame
 
@@ -392,41 +392,37 @@ def _grow_fixture(head_top_m, beside_top_m=None, height=1.3):
     label = Label(7, int((volume == 7).sum()), np.zeros(3), np.zeros(3), np.ones(3), 10)
     shape = BodyShape.from_dimensions(height)
     lifts = []
-    person = SimpleNamespace(config=TrackerConfig(), shape=shape, _tops=[],
+    person = SimpleNamespace(shape=shape,
                              pose=neutral_pose((0.0, 0.0, shape.standing_pelvis_height_m), 0.0),
                              filter=SimpleNamespace(translate=lambda dofs, delta: lifts.append((dofs, float(delta[0])))))
-    person._rescale = lambda height_m: PersonTracker._rescale(person, height_m)
+    person.rescale = lambda height_m: PersonTracker.rescale(person, height_m)
     joints = np.zeros((15, 3))
     joints[0] = (0.01, -0.02, height - 0.1)  # the head
     estimate = SimpleNamespace(paused=False, joints_m=joints)
-    return person, LabelFrame((label,), volume, (0, 0, 0)), box, estimate, lifts
+    return person, BodySize(0.0, 30.0), LabelFrame((label,), volume, (0, 0, 0)), box, estimate, lifts
 
 
 def test_a_body_built_too_short_grows_to_the_head_the_label_shows_and_never_shrinks():
-    from occlupose.tracker import HISTORY_FRAMES
-
-    person, labels, box, estimate, lifts = _grow_fixture(1.80)
+    person, size, labels, box, estimate, lifts = _grow_fixture(1.80)
     pelvis = person.shape.standing_pelvis_height_m
-    grew = [PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(HISTORY_FRAMES)]
-    assert grew == [False] * (HISTORY_FRAMES - 1) + [True]  # only once the top has stayed up for HISTORY_FRAMES
-    assert person.shape.standing_height_m == pytest.approx(1.80 + 0.025, abs=1e-6)  # as Tracker._body measures it
+    grew = [size.grow(person, 7, labels, box, estimate) for _ in range(GROW_FRAMES)]
+    assert grew == [False] * (GROW_FRAMES - 1) + [True]  # only once the top has stayed up for GROW_FRAMES
+    assert person.shape.standing_height_m == pytest.approx(1.80 + 0.025, abs=1e-6)  # as initial_body measures it
     lift = person.shape.standing_pelvis_height_m - pelvis
     assert lift > 0.1 and person.pose[2] == pytest.approx(pelvis + lift) and lifts == [((2,), pytest.approx(lift))]
     # a label no higher than the body (seated again) does not shrink it; a paused frame restarts the count
-    person, labels, box, estimate, _ = _grow_fixture(1.0, height=1.75)
-    assert not any(PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(3 * HISTORY_FRAMES))
+    person, size, labels, box, estimate, _ = _grow_fixture(1.0, height=1.75)
+    assert not any(size.grow(person, 7, labels, box, estimate) for _ in range(3 * GROW_FRAMES))
     assert person.shape.standing_height_m == pytest.approx(1.75, rel=2e-3)
-    person, labels, box, estimate, _ = _grow_fixture(1.80)
-    for frame in range(2 * HISTORY_FRAMES - 2):
-        estimate.paused = frame == HISTORY_FRAMES - 2
-        assert not PersonTracker.grow(person, 7, labels, box, estimate)
+    person, size, labels, box, estimate, _ = _grow_fixture(1.80)
+    for frame in range(2 * GROW_FRAMES - 2):
+        estimate.paused = frame == GROW_FRAMES - 2
+        assert not size.grow(person, 7, labels, box, estimate)
 
 
 def test_a_hand_raised_beside_the_head_does_not_grow_the_body():
-    from occlupose.tracker import HISTORY_FRAMES
-
-    person, labels, box, estimate, _ = _grow_fixture(1.30, beside_top_m=2.0)
-    assert not any(PersonTracker.grow(person, 7, labels, box, estimate) for _ in range(2 * HISTORY_FRAMES))
+    person, size, labels, box, estimate, _ = _grow_fixture(1.30, beside_top_m=2.0)
+    assert not any(size.grow(person, 7, labels, box, estimate) for _ in range(2 * GROW_FRAMES))
     assert person.shape.standing_height_m == pytest.approx(1.3, rel=2e-3)
     assert TrackerConfig().grow_body and not TrackerConfig(grow_body=False).grow_body
 
@@ -436,7 +432,6 @@ def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would(
     the particles are copies of those (resampling), re-drawn when a new one appears."""
     from occlupose.body import PARTITION_DOFS
     from occlupose.hypotheses import Likelihood, LikelihoodParams, render
-    from occlupose.tracker import LIMB_DOFS, _Scorer
 
     shape = BodyShape()
     truth = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
@@ -447,7 +442,7 @@ def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would(
     visible = np.ones(N_PARTS, bool)
     visible[PART_NAMES.index("left_shin")] = False  # a hidden part: neither drawn nor scored
     prior = 5.0
-    scorer = _Scorer(likelihood, shape, visible, prior)
+    scorer = Scorer(likelihood, shape, visible, prior)
     rng = np.random.default_rng(3)
     arm = np.array(PARTITION_DOFS["left_arm"])
 
@@ -491,9 +486,7 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
     """A body 1.5 m from its label (it followed a phantom, or the fragment it was built from) is
     started again from the label once its pelvis has been outside the label's box for ASTRAY_S;
     with the rule out of reach it stays where it went."""
-    import occlupose.tracker as tracker_module
-
-    monkeypatch.setattr(tracker_module, "ASTRAY_S", astray_s)
+    monkeypatch.setattr(recovery, "ASTRAY_S", astray_s)
     scene, tracker, frame = _blob_taken_for_a_person(end_xy=(0.0, 0.5), end_frame=10)
     person = next(iter(tracker.people.values()))
     away = np.array([1.5, 0.0, 0.0])
@@ -511,7 +504,6 @@ def test_a_body_that_left_its_label_is_started_again_from_it_after_a_second(astr
 def test_a_body_that_explains_its_pixels_poorly_for_a_second_is_started_again(agreement, restarts, monkeypatch):
     """Issue 19's recovery: an agreement under POOR_AGREEMENT for more than POOR_S of frames starts
     the body again from its label (facing searched afresh); a good one does not."""
-    import occlupose.tracker as tracker_module
     from occlupose.hypotheses import Likelihood
 
     scene, tracker, frame = _blob_taken_for_a_person(end_xy=(1.0, 0.5), end_frame=60)
@@ -520,10 +512,10 @@ def test_a_body_that_explains_its_pixels_poorly_for_a_second_is_started_again(ag
     monkeypatch.setattr(PersonTracker, "_start", lambda self, *a, **k: (starts.append(frame), ours(self, *a, **k))[1])
     monkeypatch.setattr(Likelihood, "agreement", lambda self, *a, **k: agreement)
     person = next(iter(tracker.people.values()))
-    poor_frames = int(round(tracker_module.POOR_S * 10.0))
+    poor_frames = int(round(recovery.POOR_S * 10.0))
     for frame in range(frame, frame + poor_frames + 3):
         tracker.step(scene.render(frame), frame)
-    assert bool(starts) == restarts and person.poor_frames <= poor_frames
+    assert bool(starts) == restarts and person.recovery.poor_frames <= poor_frames
 
 
 def _still_scene(with_person: bool, with_cupboard: bool, stand: bool = False):
@@ -566,30 +558,28 @@ def test_a_woken_cluster_the_body_does_not_explain_is_dropped_and_not_woken_agai
     a median agreement under STILL_AGREEMENT drops it with its label, and the place is not woken
     again; over it, it is kept. (What a post or a cupboard scores is in docs/decisions.md: a body
     folds its arms over a post 0.2 m wide and explains it, which is why the shape test comes first.)"""
-    import occlupose.tracker as tracker_module
-
-    monkeypatch.setattr(tracker_module, "STILL_HEAD_RATIO", 10.0)  # let the cupboard through the shape test
+    monkeypatch.setattr(acquisition, "STILL_HEAD_RATIO", 10.0)  # let the cupboard through the shape test
     sim, box = _still_scene(False, True)
     frames = [sim.render_frame(f).depth_m for f in range(5)]  # the tracker's own search runs at frame 5
 
     def ready(rejected=()):
         tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
-        tracker._rejected = list(rejected)
+        tracker.still.rejected = list(rejected)
         for f, depth in enumerate(frames):
             tracker.step(depth, f)
         return tracker
 
     tracker = ready()
-    assert tracker._seed_still_people(tracker.segmenter.grid, tracker.last_labels, 0.5) == 1  # the cupboard, woken
-    spot = tracker._seeds[0][0]
+    assert tracker.still.wake(tracker.segmenter.grid, tracker.last_labels, tracker.people, 0.5) == 1  # the cupboard, woken
+    spot = tracker.still.seeds[0][0]
     person = SimpleNamespace(probation=[], probation_xy=spot)
     tracker.people[42] = person
     estimate = SimpleNamespace(paused=False, confidence=agreement)
-    dropped = [tracker._reject_seeded(person, SimpleNamespace(id=42), estimate) for _ in range(10)]  # 1 s at 10 fps
+    dropped = [tracker.still.judge(person, SimpleNamespace(id=42), estimate) for _ in range(10)]  # 1 s at 10 fps
     assert dropped == [False] * 9 + [not kept]
-    assert (42 in tracker.people) == kept and (42 in tracker._not_people) == (not kept)
-    again = ready(tracker._rejected)  # the same place, still static: woken again only if it was kept
-    assert again._seed_still_people(again.segmenter.grid, again.last_labels, 0.5) == int(kept)
+    assert (42 in tracker.still.not_people) == (not kept) and tracker.still.holds_back(42, 0.5) == (not kept)
+    again = ready(tracker.still.rejected)  # the same place, still static: woken again only if it was kept
+    assert again.still.wake(again.segmenter.grid, again.last_labels, again.people, 0.5) == int(kept)
 
 
 @pytest.mark.parametrize("built_m", [1.45, 2.0])
@@ -618,8 +608,8 @@ def test_a_body_built_the_wrong_size_is_resized_to_the_person_within_5_cm(built_
         if person is None and tracker.people:
             person = next(iter(tracker.people.values()))
             person.shape = person.shape.scaled(built_m / person.shape.standing_height_m)
-            person._heights.clear()
-            person.size_held, changed_at = False, frame
+            person.size.heights.clear()
+            person.size.held, changed_at = False, frame
     assert person is not None and frame - changed_at >= 3 * fps
-    assert person.size_held
+    assert person.size.held
     assert abs(person.shape.standing_height_m - 1.75) < 0.05, person.shape.standing_height_m

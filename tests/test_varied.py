@@ -16,7 +16,6 @@ from occlupose.io import read_depth_png
 from occlupose.sim.furniture import DEFAULT_SIZES, preset_boxes
 from occlupose.sim.scenario import ScenarioError, load_scenario, parse_scenario
 from occlupose.sim.simulate import Simulation, simulate
-from occlupose.sim.skeleton import SIM_INDEX
 from occlupose.sim.suite import default_motion_dir
 from occlupose.sim.varied import (TAGS, VariedDistribution, check_scene, draw_scene, draw_situation, measure_tags,
                                   scenario_toml, tracks as _tracks, varied_scenes)

@@ -15,7 +15,7 @@ from PIL import Image
 
 from occlupose.camera import Camera, Intrinsics
 from occlupose.cli import main
-from occlupose.io import open_sequence
+from occlupose.io import open_recording
 from occlupose.viz import ViewerError, label_colour, read_poses
 from occlupose.viz.rerun_log import _quaternions_from_z
 from occlupose.viz.video import draw_skeleton
@@ -149,7 +149,7 @@ def test_view_without_poses_logs_stages_1_2_like_occlupose_label(tracked, tmp_pa
 @needs_rerun
 def test_the_depth_image_is_logged_in_stored_units_with_the_cameras_meter(tracked):
     seq, _, rrd, _ = tracked
-    reader = open_sequence(seq)
+    reader = open_recording(seq)
     camera = reader.cameras[0]
     buffers = _rows(rrd, "/world/cameras/kinect/depth", "DepthImage:buffer")
     meters = _rows(rrd, "/world/cameras/kinect/depth", "DepthImage:meter")
@@ -195,7 +195,7 @@ def test_bad_poses_files_and_arguments_are_one_line_errors(tracked, tmp_path, ca
 
 def _joint_pixel(seq, line) -> tuple[int, int, tuple]:
     """(u, v) of the first tracked person's torso joint in the first camera, and the person's RGB."""
-    camera = open_sequence(seq).cameras[0]
+    camera = open_recording(seq).cameras[0]
     person = line["people"][0]
     uv, _ = camera.project(np.array(person["joints"])[2])
     return int(round(uv[0])), int(round(uv[1])), label_colour(person["id"])

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from .cli_lab import (add_lab_commands, add_recording_options, export, open_recording, track_export_path, track_live,
+from .cli_lab import (add_lab_commands, add_recording_options, export, recording_from_args, track_export_path, track_live,
                       track_viewer)
 
 __all__ = ["main"]
@@ -22,7 +22,7 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    reader = open_recording(args)
+    reader = recording_from_args(args)
     info = reader.info
     print(f"{args.sequence}: {info.frame_count} frames at {info.fps:g} fps ({type(reader).__name__})")
     for camera in info.cameras:
@@ -53,12 +53,12 @@ def _track_config(args):
 
 def _cmd_label(args) -> int:
     from .grid import GridBox
-    from .io import open_sequence
+    from .io import open_recording
     from .io.results import write_labels_csv
     from .pipeline import Segmenter, grid_box_from_depth
     from .progress import progress
 
-    reader = open_sequence(args.sequence, strict=args.strict)
+    reader = open_recording(args.sequence, strict=args.strict)
     box = reader.info.grid
     if box is None or args.resolution is not None:
         first = reader.frame(0)
@@ -107,7 +107,7 @@ def _cmd_track(args) -> int:
     if args.live is not None:
         code = track_live(args, out, _track_config(args))  # --format: the frame rate from the live timestamps
         return code if code or export_out is None else export(out, args.format, export_out, None, args.force)
-    reader = open_recording(args)
+    reader = recording_from_args(args)
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     config = _track_config(args)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed, fps=reader.info.fps)
@@ -337,7 +337,7 @@ def main(argv=None) -> int:
     import warnings
 
     from .errors import OcclusionPoseError
-    from .io.sequence import SkippedFrameWarning
+    from .io import SkippedFrameWarning
 
     try:
         with warnings.catch_warnings():

@@ -7,22 +7,17 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["add_lab_commands", "add_recording_options", "open_recording", "track_live", "track_export_path",
+__all__ = ["add_lab_commands", "add_recording_options", "recording_from_args", "track_live", "track_export_path",
            "export", "track_viewer"]
 
 
-def open_recording(args):
-    """A sequence folder, the paper's layout, or a ROS bag with --topic / --info-topic / --camera-pose."""
-    from .errors import OcclusionPoseError
-    from .io import open_sequence
-    from .io.rosbag import RosbagReader, is_rosbag
+def recording_from_args(args):
+    """The recording named on the command line, with the ROS bag options (--topic / --info-topic /
+    --camera-pose) where given."""
+    from .io import open_recording
 
-    strict = getattr(args, "strict", False)
-    if is_rosbag(args.sequence):
-        return RosbagReader(args.sequence, args.topic, args.info_topic, args.camera_pose, strict=strict)
-    if args.topic or args.info_topic or args.camera_pose:
-        raise OcclusionPoseError(f"--topic, --info-topic and --camera-pose are for ROS bags; {args.sequence} is not one")
-    return open_sequence(args.sequence, strict=strict)
+    return open_recording(args.sequence, strict=getattr(args, "strict", False), topic=args.topic,
+                          info_topic=args.info_topic, camera_pose=args.camera_pose)
 
 
 def _camera_pose(text: str):

@@ -54,7 +54,7 @@ COMMENTS = {
                 "hidden_legs_on_floor": "hidden legs stand on the floor under the pelvis",
                 "grow_body": "a body built shorter than the label shows over its head grows to it",
                 "search_hidden_legs": "estimate hidden legs anyway: walking, always or never (unset: never, the paper)",
-                "diffusion_scale": "factor on the motion model's per-DOF diffusion (tracker.DIFFUSION), all methods",
+                "diffusion_scale": "factor on the motion model's per-DOF diffusion (scoring.DIFFUSION), all methods",
                 "reid_window_s": "a person whose label is lost keeps their ID and body this long (s; 0 = off)",
                 "reid_gate_m": "a new label this close to where a lost person was heading is taken for them, m"},
 }

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import open_sequence
+from .io import open_recording
 from .io.results import PosesWriter
 from .joints import JOINT_NAMES
 from .progress import progress as progress_bar
@@ -120,7 +120,7 @@ def run_demo(out_dir="demo_output", duration_s: float = SCENE_SECONDS, progress:
     started = time.perf_counter()
     simulate(scenario, out / "scene", progress=progress)
     render_s = time.perf_counter() - started
-    reader = open_sequence(out / "scene")
+    reader = open_recording(out / "scene")
     truth = reader.groundtruth().positions_m[:, 0]
     config = TrackerConfig(method="ours")
     tracker = Tracker(reader.cameras, reader.info.grid, config, seed=seed, fps=reader.info.fps)

@@ -26,7 +26,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import OcclusionPoseError
-from .io.sequence import Frame, SequenceWriter, open_sequence, read_sequence_info
+from .io import Frame, SequenceWriter, open_recording, read_sequence_info
 
 __all__ = ["LiveError", "LiveSource", "ReplaySource", "open_live_source", "BoundedFrameQueue", "LiveConfig", "LiveReport",
            "LiveLoop", "LiveTracker", "record", "SOURCE_SPECS"]
@@ -58,12 +58,12 @@ class LiveSource(Protocol):
 
 
 class ReplaySource:
-    """Plays a recording (anything :func:`open_sequence` opens) at its real frame rate times ``speed``."""
+    """Plays a recording (anything :func:`open_recording` opens) at its real frame rate times ``speed``."""
 
     def __init__(self, path, speed: float = 1.0):
         if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not 0 < speed <= 1000:
             raise ValueError(f"Expected speed in (0, 1000] (1: real time), got {speed!r}")
-        self.reader = open_sequence(path)
+        self.reader = open_recording(path)
         self.cameras, self.fps, self.grid = self.reader.cameras, self.reader.info.fps, self.reader.info.grid
         self.speed = float(speed)
         self._closed = threading.Event()

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from ..grid import MOVING, GridConfig
-from ..io import open_sequence
+from ..io import open_recording
 from ..io.depth_png import read_depth_png
 from ..labelling import LabellingParams, label_image
 from ..pipeline import Segmenter, grid_box_from_depth
@@ -305,7 +305,7 @@ def compare_background(sequence_dirs, methods=DEFAULT_METHODS, tuned=None, hmm: 
     tuned = TUNED if tuned is None else dict(tuned)
     rows = []
     for folder in map(Path, sequence_dirs):
-        reader = open_sequence(folder)
+        reader = open_recording(folder)
         totals = {m: np.zeros(3, dtype=np.int64) for m in methods}
         seconds = dict.fromkeys(methods, 0.0)
         frames = 0
@@ -326,7 +326,7 @@ def compare_background(sequence_dirs, methods=DEFAULT_METHODS, tuned=None, hmm: 
 
 
 def _encoded_frames(folder: Path, max_depth_m: float):
-    reader = open_sequence(folder)
+    reader = open_recording(folder)
     return [({c.name: encode_depth_u8(f.depth_m[c.name], max_depth_m) for c in reader.cameras},
              {c.name: _truth(folder, c, f.index) for c in reader.cameras}) for f in reader]
 
@@ -421,7 +421,7 @@ def background_behaviours(sequence_dir, scenario, furniture_name: str = "chair",
     tuned = TUNED if tuned is None else dict(tuned)
     folder = Path(sequence_dir)
     regions, start, end = moved_region(scenario, furniture_name)
-    reader = open_sequence(folder)
+    reader = open_recording(folder)
     if len(reader) != scenario.n_frames or set(regions) != {c.name for c in reader.cameras}:
         raise ValueError(f"{folder}: expected the rendering of scenario {scenario.name!r} ({scenario.n_frames} frames, cameras "
                          f"{sorted(regions)}), got {len(reader)} frames and cameras {[c.name for c in reader.cameras]}")

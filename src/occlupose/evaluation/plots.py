@@ -130,12 +130,12 @@ def _skeleton(ax, uv: np.ndarray, colour, style: str = "-", hollow=None) -> None
 def skeleton_frame_png(folder, sequence: str, by_method: dict) -> bytes | None:
     """The picked frame's depth image (first camera) with the true skeleton (white, hidden joints
     hollow) and each method's estimate of its first run, one panel per method."""
-    from ..io import open_sequence
+    from ..io import open_recording
 
     index = pick_frame(by_method)
     if index is None:
         return None
-    reader = open_sequence(folder)
+    reader = open_recording(folder)
     camera = reader.cameras[0]
     depth = reader.frame(index).depth_m[camera.name]
     first = next(iter(by_method.values()))[0]

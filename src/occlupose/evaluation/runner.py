@@ -224,11 +224,11 @@ def in_view(cameras, truth_m) -> np.ndarray:
 
 
 def _track(job: EvalJob) -> dict:
-    from ..io import open_sequence
+    from ..io import open_recording
     from ..pipeline import grid_box_from_depth
     from ..tracker import Tracker
 
-    reader = open_sequence(job.sequence_dir)
+    reader = open_recording(job.sequence_dir)
     truth = reader.groundtruth()
     if truth is None:
         raise EvaluationError(f"{job.sequence_dir}: expected ground truth (groundtruth/joints.csv) to score against, found none")

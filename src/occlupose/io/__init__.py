@@ -1,17 +1,35 @@
-"""Reading and writing depth recordings (the edge of the package: kernels never import it)."""
+"""Reading and writing depth recordings (the edge of the package: kernels never import it).
 
+:func:`open_recording` is the one place that tells the formats apart; each reader (``sequence``,
+``inria``, ``rosbag``) builds on :mod:`occlupose.io.recording` and imports no other reader.
+"""
+
+from pathlib import Path
+
+from ..errors import SequenceFormatError
 from .depth_png import read_depth_png, write_depth_png
-from .sequence import (
-    Frame,
-    GroundTruth,
-    SequenceInfo,
-    SequenceReader,
-    SequenceWriter,
-    SkippedFrameWarning,
-    open_sequence,
-    read_groundtruth,
-    read_sequence_info,
-)
+from .inria import InriaSequenceReader
+from .recording import DepthRecording, Frame, GroundTruth, SequenceInfo, SkippedFrameWarning
+from .rosbag import RosbagReader, is_rosbag
+from .sequence import SequenceReader, SequenceWriter, read_groundtruth, read_sequence_info
 
-__all__ = ["read_depth_png", "write_depth_png", "Frame", "GroundTruth", "SequenceInfo", "SequenceReader",
-           "SequenceWriter", "SkippedFrameWarning", "open_sequence", "read_groundtruth", "read_sequence_info"]
+
+def open_recording(path, strict: bool = False, topic: str | None = None, info_topic: str | None = None,
+                   camera_pose=None) -> DepthRecording:
+    """Open a recording: a native sequence folder (``sequence.toml``), a folder in the paper's (Inria)
+    dataset layout (``rgb_depth_pos.txt``), or a ROS bag (``topic``, ``info_topic`` and ``camera_pose``
+    are for bags only, see :class:`~occlupose.io.rosbag.RosbagReader`). A folder that is none of these
+    is read as a native sequence, whose reader says what is missing."""
+    path = Path(path)
+    if is_rosbag(path):
+        return RosbagReader(path, topic, info_topic, camera_pose, strict=strict)
+    if topic or info_topic or camera_pose:
+        raise SequenceFormatError(f"Expected a ROS bag with --topic, --info-topic or --camera-pose; {path} is not one")
+    if (path / "sequence.toml").exists() or not (path / "rgb_depth_pos.txt").exists():
+        return SequenceReader(path, strict=strict)
+    return InriaSequenceReader(path, strict=strict)
+
+
+__all__ = ["read_depth_png", "write_depth_png", "DepthRecording", "Frame", "GroundTruth", "SequenceInfo",
+           "SequenceReader", "SequenceWriter", "SkippedFrameWarning", "open_recording", "read_groundtruth",
+           "read_sequence_info"]

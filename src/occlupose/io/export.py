@@ -29,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body import N_DOF, N_PARTS
+from ..body import N_DOF
 from ..errors import OcclusionPoseError
 from ..joints import JOINT_NAMES, N_JOINTS
+from ..pose import PersonPose
+from ..pose import number as _number
 
 __all__ = ["FORMATS", "ExportError", "IncompleteLineWarning", "PersonPose", "PoseFrame", "Poses", "PersonTrack",
            "read_poses", "check_format", "export_path", "export_poses", "write_csv", "write_c3d"]
@@ -47,32 +49,6 @@ class ExportError(OcclusionPoseError, ValueError):
 
 class IncompleteLineWarning(UserWarning):
     """The last line of a poses file was cut short (a killed run) and was skipped."""
-
-
-@dataclass(frozen=True, eq=False)
-class PersonPose:
-    """One person in one frame of ``poses.jsonl``: ``joints_m (15, 3)`` world metres (z up),
-    ``joints_visible (15,)`` bool, ``pose (25,)`` (:data:`occlupose.body.DOF_NAMES`), confidence, paused,
-    and, when the line holds them (``occlupose track`` writes them), ``parts_visible (10,)`` bool and the
-    fitted body's parts ``segments_m (10, 2, 3)`` (world metres) and ``radii_m (10, 2)``; else None.
-    The one reader of the file: exports and viewers both use it."""
-
-    id: int
-    joints_m: np.ndarray
-    joints_visible: np.ndarray
-    pose: np.ndarray
-    confidence: float
-    paused: bool
-    parts_visible: np.ndarray | None = None
-    segments_m: np.ndarray | None = None
-    radii_m: np.ndarray | None = None
-
-    @classmethod
-    def from_estimate(cls, person) -> "PersonPose":
-        """From a :class:`~occlupose.tracker.PersonEstimate` (what the line of that estimate reads back as)."""
-        return cls(int(person.id), np.asarray(person.joints_m, dtype=float), np.asarray(person.joints_visible, dtype=bool),
-                   np.asarray(person.pose, dtype=float), float(person.confidence), bool(person.paused),
-                   np.asarray(person.parts_visible, dtype=bool), person.segments_m, person.radii_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,40 +119,6 @@ class Poses:
 
 # ---- reading ---------------------------------------------------------------------------------
 
-def _array(person: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        value = np.asarray(person[key], dtype=np.float64)
-    except KeyError:
-        raise ValueError(f"expected a person with {key!r}, got the fields {sorted(person)}") from None
-    except (TypeError, ValueError):
-        raise ValueError(f"expected {key!r} a {'x'.join(map(str, shape))} array of numbers") from None
-    if value.shape != shape or not np.isfinite(value).all():
-        raise ValueError(f"expected {key!r} a finite {'x'.join(map(str, shape))} array, got shape {value.shape}")
-    return value
-
-
-def _number(data: dict, key: str, kind=(int, float)) -> float:
-    value = data.get(key)
-    if isinstance(value, bool) or not isinstance(value, kind) or not math.isfinite(value):
-        raise ValueError(f"expected {key!r} a finite {'integer' if kind is int else 'number'}, got {value!r}")
-    return value
-
-
-def _person(data) -> PersonPose:
-    if not isinstance(data, dict):
-        raise ValueError(f"expected each person a JSON object, got {type(data).__name__}")
-    paused = data.get("paused", False)
-    if not isinstance(paused, bool):
-        raise ValueError(f"expected 'paused' true or false, got {paused!r}")
-    parts_visible = _array(data, "parts_visible", (N_PARTS,)) != 0 if "parts_visible" in data else None
-    segments = radii = None
-    if "segments" in data and "radii" in data:
-        segments, radii = _array(data, "segments", (N_PARTS, 2, 3)), _array(data, "radii", (N_PARTS, 2))
-    return PersonPose(int(_number(data, "id", int)), _array(data, "joints", (N_JOINTS, 3)),
-                      _array(data, "joints_visible", (N_JOINTS,)) != 0, _array(data, "pose", (N_DOF,)),
-                      float(_number(data, "confidence")), paused, parts_visible, segments, radii)
-
-
 def _frame(text: str) -> PoseFrame:
     data = json.loads(text)
     if not isinstance(data, dict) or not isinstance(data.get("people"), list):
@@ -184,7 +126,7 @@ def _frame(text: str) -> PoseFrame:
     index = _number(data, "frame", int)
     if index < 0:
         raise ValueError(f"expected 'frame' >= 0, got {index}")
-    people = tuple(_person(p) for p in data["people"])
+    people = tuple(PersonPose.from_dict(p) for p in data["people"])
     if len({p.id for p in people}) != len(people):
         raise ValueError(f"expected distinct person ids, got {[p.id for p in people]}")
     return PoseFrame(index, float(_number(data, "timestamp_s")), people)

@@ -47,7 +47,7 @@ import numpy as np
 from ..camera import Camera, Intrinsics, as_transform
 from ..errors import SequenceFormatError
 from ..joints import JOINT_INDEX, N_JOINTS
-from .sequence import DepthRecording, GroundTruth, SequenceInfo
+from .recording import DepthRecording, GroundTruth, SequenceInfo
 
 __all__ = ["InriaSequenceReader", "SyncTable", "read_sync_file", "read_inria_groundtruth",
            "world_from_qualisys_mm", "rigid_from_affine", "QUALISYS_TO_KINECT_MM", "KINECT_INTRINSICS",

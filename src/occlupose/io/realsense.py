@@ -24,7 +24,7 @@ import numpy as np
 from ..camera import Camera, Intrinsics
 from ..errors import OcclusionPoseError
 from .placement import CameraPose, place_camera
-from .sequence import Frame
+from .recording import Frame
 
 __all__ = ["RealSenseError", "RealSenseSource", "camera_from_intrinsics", "depth_from_depth_frame", "frame_from_depth_frame",
            "import_pyrealsense2", "NO_DEVICE"]

@@ -2,7 +2,7 @@
 
 ``labels.csv`` (stages 1-2): one row per frame and label, ``frame,timestamp_s,label,n_cells``, the
 centre of mass and the bounding box (world metres). ``poses.jsonl`` (stages 1-3): one JSON object
-per frame, ``{"frame", "timestamp_s", "people": [PersonEstimate.as_dict(), ...]}`` (each person: id,
+per frame, ``{"frame", "timestamp_s", "people": [PersonPose.as_dict(), ...]}`` (each person: id,
 joints, joints_visible, parts_visible, pose, confidence, paused, and the fitted parts: segments
 (10 x 2 x 3 axis end points, world metres) and radii (10 x 2)), each line
 complete and flushed as soon as its frame is tracked, so a killed run leaves valid lines.

@@ -22,7 +22,7 @@ import numpy as np
 from ..camera import Camera, Intrinsics
 from ..errors import DepthImageError, SequenceFormatError
 from .depth_png import metres_from_depth_units
-from .sequence import DepthRecording, Frame, SequenceInfo
+from .recording import DepthRecording, Frame, SequenceInfo
 
 __all__ = ["RosbagReader", "RosbagError", "is_rosbag", "CameraPose", "FloorFit", "place_camera", "fit_floor",
            "T_world_camera_from_floor", "camera_from_info", "depth_from_image", "DEPTH_ENCODINGS"]

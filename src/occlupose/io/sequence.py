@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import csv
 import json
-import logging
 import math
 import os
 import tempfile
 import tomllib
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,64 +29,16 @@ from ..camera import Camera, Intrinsics
 from ..errors import SequenceFormatError
 from ..grid import GridBox
 from ..joints import JOINT_INDEX, JOINT_NAMES, N_JOINTS
-from .depth_png import depth_units_from_metres, metres_from_depth_units, read_depth_png, write_depth_png
+from .depth_png import depth_units_from_metres, write_depth_png
+from .recording import DepthRecording, GroundTruth, SequenceInfo
 
-__all__ = ["SequenceInfo", "Frame", "GroundTruth", "DepthRecording", "SequenceReader", "SequenceWriter", "open_sequence",
-           "SkippedFrameWarning", "FORMAT_NAME", "FORMAT_VERSION"]
+__all__ = ["SequenceReader", "SequenceWriter", "read_sequence_info", "read_groundtruth", "FORMAT_NAME", "FORMAT_VERSION"]
 
-log = logging.getLogger(__name__)
 FORMAT_NAME = "occlupose-sequence"
 FORMAT_VERSION = 1
 #: Upper bound on ``frame_count``: about 38 days at 30 fps; keeps a corrupt header from allocating wildly.
 MAX_FRAMES = 100_000_000
 _GT_HEADER = ["frame", "person", "joint", "x", "y", "z", "visible"]
-
-
-class SkippedFrameWarning(UserWarning):
-    """A bad frame was skipped while iterating over a sequence."""
-
-
-@dataclass(frozen=True, eq=False)
-class SequenceInfo:
-    """What ``sequence.toml`` says."""
-
-    fps: float
-    frame_count: int
-    cameras: tuple[Camera, ...]
-    grid: GridBox | None = None
-
-    def camera(self, name: str) -> Camera:
-        for camera in self.cameras:
-            if camera.name == name:
-                return camera
-        raise ValueError(f"Expected a camera name among {[c.name for c in self.cameras]}, got {name!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class Frame:
-    """One frame: ``depth_m`` maps camera name to ``(H, W)`` float32 z-depth in metres (0 = no reading)."""
-
-    index: int
-    timestamp_s: float
-    depth_m: dict
-
-
-@dataclass(frozen=True, eq=False)
-class GroundTruth:
-    """Ground-truth joints: ``positions_m : (F, P, 15, 3)`` world metres, NaN where absent;
-    ``visible : (F, P, 15)`` bool; ``person_ids`` gives the P person IDs in order."""
-
-    person_ids: tuple[int, ...]
-    positions_m: np.ndarray
-    visible: np.ndarray
-
-    def __post_init__(self):
-        frames = self.positions_m.shape[0]
-        expected = (frames, len(self.person_ids), N_JOINTS, 3)
-        if self.positions_m.shape != expected:
-            raise ValueError(f"Expected positions_m with shape {expected}, got {self.positions_m.shape}")
-        if self.visible.shape != expected[:3]:
-            raise ValueError(f"Expected visible with shape {expected[:3]}, got {self.visible.shape}")
 
 
 # ----------------------------------------------------------------------------------- parsing
@@ -259,58 +209,6 @@ def read_groundtruth(path, frame_count: int) -> GroundTruth:
 
 
 # ----------------------------------------------------------------------------------- reading
-class DepthRecording:
-    """What every recording reader shares: lazy frames, skipping and counting bad ones.
-
-    Subclasses set ``folder``, ``info``, ``strict``, ``skipped`` and ``timestamps_s`` and say where a
-    frame's depth image is (:meth:`depth_path`) and where the ground truth is (:meth:`groundtruth`).
-    """
-
-    folder: Path
-    info: SequenceInfo
-    strict: bool
-    skipped: list
-    timestamps_s: np.ndarray
-
-    @property
-    def cameras(self) -> tuple[Camera, ...]:
-        return self.info.cameras
-
-    def __len__(self) -> int:
-        return self.info.frame_count
-
-    def depth_path(self, camera: str, index: int) -> Path:
-        raise NotImplementedError
-
-    def groundtruth(self) -> GroundTruth | None:
-        raise NotImplementedError
-
-    def frame(self, index: int) -> Frame:
-        """Read frame ``index``; raises :class:`SequenceFormatError` when a depth image is bad."""
-        if not 0 <= index < self.info.frame_count:
-            raise IndexError(f"Expected a frame index in 0..{self.info.frame_count - 1}, got {index}")
-        depth = {}
-        for camera in self.info.cameras:
-            units = read_depth_png(self.depth_path(camera.name, index), camera.shape)
-            depth[camera.name] = metres_from_depth_units(units, camera.depth_scale)
-        return Frame(index, float(self.timestamps_s[index]), depth)
-
-    def __iter__(self):
-        for index in range(self.info.frame_count):
-            try:
-                yield self.frame(index)
-            except SequenceFormatError as exc:
-                self._skip(index, exc)
-
-    def _skip(self, index: int, exc: SequenceFormatError) -> None:
-        """A bad frame: raise when ``strict``, else count it in ``skipped``, log it and warn."""
-        if self.strict:
-            raise exc
-        self.skipped.append((index, str(exc)))
-        log.warning("skipping frame %d: %s", index, exc)
-        warnings.warn(f"skipping frame {index}: {exc}", SkippedFrameWarning, stacklevel=3)
-
-
 class SequenceReader(DepthRecording):
     """Lazy reader of a native sequence folder. Iterating yields :class:`Frame` objects.
 
@@ -336,21 +234,6 @@ class SequenceReader(DepthRecording):
     def groundtruth(self) -> GroundTruth | None:
         path = self.folder / "groundtruth" / "joints.csv"
         return read_groundtruth(path, self.info.frame_count) if path.exists() else None
-
-
-def open_sequence(folder, strict: bool = False):
-    """Open a recording folder in the native format or in the paper's (Inria) dataset layout, or a
-    ROS bag (its only depth topic, see :class:`~occlupose.io.rosbag.RosbagReader`)."""
-    folder = Path(folder)
-    from .rosbag import RosbagReader, is_rosbag
-
-    if is_rosbag(folder):
-        return RosbagReader(folder, strict=strict)
-    if (folder / "sequence.toml").exists() or not (folder / "rgb_depth_pos.txt").exists():
-        return SequenceReader(folder, strict=strict)
-    from .inria import InriaSequenceReader
-
-    return InriaSequenceReader(folder, strict=strict)
 
 
 # ----------------------------------------------------------------------------------- writing

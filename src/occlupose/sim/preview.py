@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..io import open_sequence
+from ..io import open_recording
 from ..joints import JOINT_INDEX
 
 __all__ = ["draw_skeletons", "preview_frame", "save_preview", "BONES"]
@@ -55,7 +55,7 @@ def draw_skeletons(depth_m: np.ndarray, camera, positions_m: np.ndarray, visible
 
 def preview_frame(sequence_dir, frame: int, camera: str | None = None, title: str | None = None) -> np.ndarray:
     """``(H, W, 3)`` uint8 BGR picture of ``frame`` of a recording with its ground truth drawn."""
-    reader = open_sequence(sequence_dir)
+    reader = open_recording(sequence_dir)
     cam = reader.cameras[0] if camera is None else reader.info.camera(camera)
     truth = reader.groundtruth()
     positions = truth.positions_m[frame] if truth is not None else np.zeros((0, 15, 3))

@@ -12,7 +12,8 @@ import colorsys
 
 
 from ..errors import OcclusionPoseError
-from ..io.export import ExportError, PersonPose
+from ..io.export import ExportError
+from ..pose import PersonPose
 from ..io.export import read_poses as _read_poses
 from ..joints import JOINT_INDEX
 
@@ -55,4 +56,4 @@ def read_poses(path) -> dict[int, tuple[PersonPose, ...]]:
 
 def people_of(estimate) -> tuple[PersonPose, ...]:
     """The people of a :class:`~occlupose.tracker.FrameEstimate`, as :func:`read_poses` gives them."""
-    return tuple(PersonPose.from_estimate(p) for p in estimate.people)
+    return tuple(estimate.people)

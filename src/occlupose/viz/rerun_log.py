@@ -228,12 +228,12 @@ def view_sequence(sequence_dir, poses=None, save=None, config=None, options: Vie
     """
     from ..progress import progress as progress_bar
 
-    from ..io import open_sequence
+    from ..io import open_recording
     from ..pipeline import Segmenter, grid_box_from_depth
     from ..tracker import TrackerConfig
 
     people = read_poses(poses) if poses is not None else {}
-    reader = open_sequence(sequence_dir)
+    reader = open_recording(sequence_dir)
     config = config or TrackerConfig()
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     segmenter = Segmenter(reader.cameras, box, config.grid, config.labelling)

@@ -142,11 +142,11 @@ def render_video(sequence_dir, poses, out, camera: str | None = None, truth: boo
                  options: VideoOptions = VideoOptions()) -> int:
     """Write ``out`` (.mp4 or .gif): camera ``camera``'s depth (None: the first camera) with the
     people of ``poses`` (a ``poses.jsonl``) and, with ``truth``, the ground truth; returns the frames written."""
-    from ..io import open_sequence
+    from ..io import open_recording
 
     out = _check_out(out)
     people = read_poses(poses)
-    reader = open_sequence(sequence_dir)
+    reader = open_recording(sequence_dir)
     names = [c.name for c in reader.cameras]
     if camera is not None and camera not in names:
         raise ViewerError(f"Expected --camera among {names}, got {camera!r}")
