@@ -19,8 +19,9 @@ from pathlib import Path
 import cv2
 import numba
 
-from occlupose.evaluation.background import (TUNED, SubtractorParams, TUNING_SEQUENCES, background_behaviours, background_table_markdown,
-                                             behaviour_table_markdown, chair_scenario, compare_background, tune_subtractor)
+from occlupose.evaluation.background import (TUNED, SubtractorParams, TUNING_SEQUENCES, background_table_markdown, compare_background,
+                                             tune_subtractor)
+from occlupose.evaluation.behaviours import background_behaviours, behaviour_table_markdown, chair_scenario
 from occlupose.io import open_recording
 from occlupose.sim.simulate import simulate
 from occlupose.sim.suite import suite_scenarios

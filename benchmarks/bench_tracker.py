@@ -8,8 +8,8 @@ per frame (stages 1, 2 and 3 separately) after a warm-up that compiles the kerne
 1. each method at the paper's settings (OURS 200 x 5, APF 200 x 10, PS 2000), one person;
 2. OURS with 50 to 400 particles, one person;
 3. OURS with one person and with two;
-4. with ``--strides F/C ...``: OURS with the likelihood's pixels sampled every F pixels and the torso
-   search's every C (``[likelihood] subsample`` and ``coarse_subsample``; the default is 4/4).
+4. with ``--strides F ...``: OURS with the likelihood's pixels sampled every F pixels
+   (``[likelihood] subsample``; the default is 4).
 
 ``NUMBA_NUM_THREADS=1`` runs it on one thread.
 
@@ -71,8 +71,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="the paper settings of each method only")
     parser.add_argument("--methods", nargs="+", default=["ours", "apf", "ps"])
     parser.add_argument("--config", help="a TOML configuration (occlupose config --defaults); its method is overridden")
-    parser.add_argument("--strides", nargs="*", default=[], metavar="F/C",
-                        help="OURS with pixel strides F (subsample) and C (coarse_subsample), e.g. 8/8")
+    parser.add_argument("--strides", nargs="*", default=[], metavar="F", type=int,
+                        help="OURS with the likelihood's pixels every F (subsample), e.g. 8")
     args = parser.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
     one = open_recording(sequence("seq12_no_occlusion", args.cache))
@@ -91,10 +91,9 @@ def main() -> None:
         ms, n = timed(one, one_frames, dataclasses.replace(base, method=method), 1)
         print(row(f"{method}, paper settings, 1 person", ms, n), flush=True)
     for stride in args.strides:
-        fine, coarse = (int(v) for v in stride.split("/"))
-        likelihood = dataclasses.replace(base.likelihood, subsample=fine, coarse_subsample=coarse)
+        likelihood = dataclasses.replace(base.likelihood, subsample=stride)
         ms, n = timed(one, one_frames, dataclasses.replace(base, method="ours", likelihood=likelihood), 1)
-        print(row(f"ours, paper settings, pixels every {fine} (torso search every {coarse}), 1 person", ms, n), flush=True)
+        print(row(f"ours, paper settings, pixels every {stride}, 1 person", ms, n), flush=True)
     if not args.quick:
         for particles in (50, 100, 400):
             ms, n = timed(one, one_frames, dataclasses.replace(base, n_particles=particles), 1)

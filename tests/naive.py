@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import ndimage
 
+from occlupose.body import PART_NAMES
 from occlupose.grid import EMPTY, HIDDEN, MOVING, STATIC, UNKNOWN, VISIBLE
+from occlupose.joints import JOINT_NAMES
 
 
 def observation(eps, d, obs, res):
@@ -202,3 +206,120 @@ def hold_moving(q, state, box, centres, radii, floor, moving, static, empty):
     q[cells[:, 0], cells[:, 1], cells[:, 2]] = v
     state[cells[:, 0], cells[:, 1], cells[:, 2]] = moving
     return changed
+
+
+# ---- the hypothesis renderer and sigma (occlupose.raycast, occlupose.hypotheses): in the world frame, per
+# part, every ray of the grid (no culling), each surface's quadratic in the part's own frame
+
+
+def _first_root(qa, qb, qc, valid):
+    """Smallest root t > 1e-6 of qa t^2 + qb t + qc = 0 that satisfies ``valid(t)``; inf where none."""
+    best = np.full(qa.shape, np.inf)
+    disc = qb * qb - 4 * qa * qc
+    ok = (disc >= 0) & (np.abs(qa) > 1e-15)
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    for sign in (-1.0, 1.0):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (-qb + sign * sq) / (2 * qa)
+        good = ok & (t > 1e-6) & valid(t)
+        best = np.where(good & (t < best), t, best)
+    return best
+
+
+def naive_part(origin, dirs, a, b, r0, r1):
+    """Ray parameter (per unit of camera z) of the first hit with one part, inf if none.
+
+    origin : (3,) world; dirs : (M, 3) world directions with unit camera-z component.
+    """
+    best = np.full(len(dirs), np.inf)
+    for centre, r in ((a, r0), (b, r1)):
+        m = origin - centre
+        best = np.minimum(best, _first_root((dirs * dirs).sum(1), 2 * dirs @ m, np.full(len(dirs), m @ m - r * r),
+                                            lambda t: np.ones(t.shape, bool)))
+    length = np.linalg.norm(b - a)
+    if length > 1e-9:
+        e3 = (b - a) / length
+        helper = np.eye(3)[np.argmin(np.abs(e3))]
+        e1 = np.cross(e3, helper)
+        e1 /= np.linalg.norm(e1)
+        frame = np.stack([e1, np.cross(e3, e1), e3])  # rows: local axes
+        o, d = frame @ (origin - a), dirs @ frame.T
+        k = (r1 - r0) / length
+        rz = r0 + k * o[2]  # (ox + t dx)^2 + (oy + t dy)^2 = (r0 + k (oz + t dz))^2
+        qa = d[:, 0] ** 2 + d[:, 1] ** 2 - (k * d[:, 2]) ** 2
+        qb = 2 * (o[0] * d[:, 0] + o[1] * d[:, 1] - k * rz * d[:, 2])
+        qc = np.full(len(d), o[0] ** 2 + o[1] ** 2 - rz ** 2)
+        best = np.minimum(best, _first_root(qa, qb, qc, lambda t: (o[2] + t * d[:, 2] >= 0) & (o[2] + t * d[:, 2] <= length)))
+    return best
+
+
+def naive_render(camera, stride, segments, radii, active=None):
+    """z-buffer of every active part over the grid of pixels sampled every ``stride``; 0 = no part."""
+    rays = camera.ray_map[::stride, ::stride].astype(np.float64)
+    shape = rays.shape[:2]
+    rays = np.concatenate([rays.reshape(-1, 2), np.ones((rays.shape[0] * rays.shape[1], 1))], axis=1)
+    dirs = rays @ camera.T_world_camera[:3, :3].T
+    origin = camera.T_world_camera[:3, 3]
+    zbuf = np.full(len(dirs), np.inf)
+    for p in range(len(segments)):
+        if active is None or active[p]:
+            zbuf = np.minimum(zbuf, naive_part(origin, dirs, segments[p, 0], segments[p, 1], radii[p, 0], radii[p, 1]))
+    return np.where(np.isfinite(zbuf), zbuf, 0.0).reshape(shape)
+
+
+def naive_sigma(rendered, depth_m, mask, stride, D_m=0.10, f_mismatch=1.0):
+    """The written-out observation function on the sampled grid."""
+    d_r = depth_m[::stride, ::stride].astype(np.float64)
+    observed = mask[::stride, ::stride] & (d_r > 0)
+    drawn = rendered > 0
+    f = np.zeros(rendered.shape)
+    both = drawn & observed
+    f[both] = np.minimum(np.abs(rendered[both] - d_r[both]) / D_m, 1.0)
+    f[drawn ^ observed] = f_mismatch
+    return float((f ** 2).sum())
+
+
+# ---- forward kinematics (occlupose.body): explicit rotation matrices, one pose at a time
+
+def rx(a):
+    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+
+def ry(a):
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+
+def rz(a):
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def naive_fk(p, shape):
+    """(segments (10, 2, 3), joints (15, 3)) of one pose, written from the module docstring."""
+    joints, seg = {}, {}
+    r_torso = rz(p[3]) @ ry(p[4]) @ rx(p[5])
+    pelvis = p[:3]
+    neck = pelvis + r_torso @ [0, 0, shape.torso.length_m]
+    joints["neck"], joints["torso"] = neck, (neck + pelvis) / 2
+    seg["torso"] = (pelvis, neck - shape.torso.distal_radius_m * r_torso[:, 2])  # its cap tops out at the neck
+    r_head = r_torso @ rz(p[6]) @ ry(p[7]) @ rx(p[8])
+    base = shape.neck_length_m
+    # the head's axis is inset by its radii so its caps span head.length_m, chin to crown
+    start, end = base + shape.head.proximal_radius_m, base + shape.head.length_m - shape.head.distal_radius_m
+    seg["head"] = (neck + r_head @ [0, 0, start], neck + r_head @ [0, 0, end])
+    joints["head"] = neck + r_head @ [0, 0, base + shape.head.length_m / 2]
+    for side, s in (("left", 1), ("right", -1)):
+        d = 9 if side == "left" else 13
+        shoulder = neck + r_torso @ [0, s * shape.shoulder_half_width_m, 0]
+        r_upper = r_torso @ ry(-p[d]) @ rx(s * p[d + 1]) @ rz(-s * p[d + 2])
+        elbow = shoulder + r_upper @ [0, 0, -shape.upper_arm.length_m]
+        wrist = elbow + r_upper @ ry(-p[d + 3]) @ [0, 0, -shape.forearm.length_m]
+        joints.update({f"{side}_shoulder": shoulder, f"{side}_elbow": elbow, f"{side}_hand": wrist})
+        seg[f"{side}_upper_arm"], seg[f"{side}_forearm"] = (shoulder, elbow), (elbow, wrist)
+        d = 17 if side == "left" else 21
+        hip = pelvis + r_torso @ [0, s * shape.hip_half_width_m, 0]
+        r_thigh = r_torso @ ry(-p[d]) @ rx(s * p[d + 1]) @ rz(-s * p[d + 2])
+        knee = hip + r_thigh @ [0, 0, -shape.thigh.length_m]
+        ankle = knee + r_thigh @ ry(p[d + 3]) @ [0, 0, -shape.shin.length_m]
+        joints.update({f"{side}_hip": hip, f"{side}_knee": knee, f"{side}_foot": ankle})
+        seg[f"{side}_thigh"], seg[f"{side}_shin"] = (hip, knee), (knee, ankle)
+    return np.array([seg[n] for n in PART_NAMES]), np.array([joints[n] for n in JOINT_NAMES])

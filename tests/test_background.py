@@ -15,10 +15,10 @@ import naive
 from occlupose.camera import Camera, Intrinsics
 from occlupose.demo import demo_scenario
 from occlupose.evaluation import background as bg
-from occlupose.evaluation.background import (BackgroundRow, BehaviourRow, SubtractorParams, background_behaviours,
-                                             background_table_markdown, behaviour_table_markdown, chair_scenario,
-                                             compare_background, encode_depth_u8, mask_scores, moved_region,
-                                             moving_cells_image, tune_subtractor)
+from occlupose.evaluation.background import (BackgroundRow, SubtractorParams, background_table_markdown, compare_background,
+                                             encode_depth_u8, mask_scores, moving_cells_image, tune_subtractor)
+from occlupose.evaluation.behaviours import (BehaviourRow, background_behaviours, behaviour_table_markdown, chair_scenario,
+                                             moved_region)
 from occlupose.grid import MOVING, GridBox, OccupancyGrid
 from occlupose.scene import Blob, Box, Scene
 from occlupose.sim.simulate import simulate

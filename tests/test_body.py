@@ -10,9 +10,12 @@ import pytest
 from occlupose import body as b
 from occlupose.body import (DOF_LIMITS, DOF_NAMES, N_DOF, PART_DOFS, PART_NAMES, PART_PARENT, PARTITION_DOFS,
                             PARTITION_PARTS, BodyShape, Cone, clip_to_limits, forward_kinematics, neutral_pose,
-                            part_spheres, pose_from_joints)
-from occlupose.joints import JOINT_INDEX as J, JOINT_NAMES
+                            part_spheres)
+from occlupose.joints import JOINT_INDEX as J
+from occlupose.pose_fit import pose_from_joints
 from occlupose.sim.skeleton import BodyDimensions
+
+from naive import naive_fk, rz
 
 SHAPE = BodyShape()
 
@@ -23,52 +26,6 @@ def random_poses(rng, n, margin=0.0):
     poses = rng.uniform(lo, hi, (n, N_DOF))
     poses[:, :3] = rng.uniform(-2.0, 2.0, (n, 3))
     return poses
-
-
-# ---- the naive twin: explicit rotation matrices, one pose at a time --------------------------
-
-def rx(a):
-    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-
-
-def ry(a):
-    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-
-
-def rz(a):
-    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
-
-
-def naive_fk(p, shape):
-    """(segments (10, 2, 3), joints (15, 3)) of one pose, written from the module docstring."""
-    joints, seg = {}, {}
-    r_torso = rz(p[3]) @ ry(p[4]) @ rx(p[5])
-    pelvis = p[:3]
-    neck = pelvis + r_torso @ [0, 0, shape.torso.length_m]
-    joints["neck"], joints["torso"] = neck, (neck + pelvis) / 2
-    seg["torso"] = (pelvis, neck - shape.torso.distal_radius_m * r_torso[:, 2])  # its cap tops out at the neck
-    r_head = r_torso @ rz(p[6]) @ ry(p[7]) @ rx(p[8])
-    base = shape.neck_length_m
-    # the head's axis is inset by its radii so its caps span head.length_m, chin to crown
-    start, end = base + shape.head.proximal_radius_m, base + shape.head.length_m - shape.head.distal_radius_m
-    seg["head"] = (neck + r_head @ [0, 0, start], neck + r_head @ [0, 0, end])
-    joints["head"] = neck + r_head @ [0, 0, base + shape.head.length_m / 2]
-    for side, s in (("left", 1), ("right", -1)):
-        d = 9 if side == "left" else 13
-        shoulder = neck + r_torso @ [0, s * shape.shoulder_half_width_m, 0]
-        r_upper = r_torso @ ry(-p[d]) @ rx(s * p[d + 1]) @ rz(-s * p[d + 2])
-        elbow = shoulder + r_upper @ [0, 0, -shape.upper_arm.length_m]
-        wrist = elbow + r_upper @ ry(-p[d + 3]) @ [0, 0, -shape.forearm.length_m]
-        joints.update({f"{side}_shoulder": shoulder, f"{side}_elbow": elbow, f"{side}_hand": wrist})
-        seg[f"{side}_upper_arm"], seg[f"{side}_forearm"] = (shoulder, elbow), (elbow, wrist)
-        d = 17 if side == "left" else 21
-        hip = pelvis + r_torso @ [0, s * shape.hip_half_width_m, 0]
-        r_thigh = r_torso @ ry(-p[d]) @ rx(s * p[d + 1]) @ rz(-s * p[d + 2])
-        knee = hip + r_thigh @ [0, 0, -shape.thigh.length_m]
-        ankle = knee + r_thigh @ ry(p[d + 3]) @ [0, 0, -shape.shin.length_m]
-        joints.update({f"{side}_hip": hip, f"{side}_knee": knee, f"{side}_foot": ankle})
-        seg[f"{side}_thigh"], seg[f"{side}_shin"] = (hip, knee), (knee, ankle)
-    return np.array([seg[n] for n in PART_NAMES]), np.array([joints[n] for n in JOINT_NAMES])
 
 
 # ---- layout, partitions, shape -----------------------------------------------------------------

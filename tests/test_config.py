@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 
 import pytest
@@ -67,19 +66,18 @@ def test_a_gigantic_integer_is_a_config_error_not_a_bare_value_error(tmp_path):
         load_config(path)
 
 
-def test_the_occlusion_aware_pixels_go_with_occlusion_handling_unless_set():
-    """They are occlusion handling: OURS has them, the paper's baselines do not, unless asked."""
+def test_the_occlusion_aware_pixels_go_with_occlusion_handling():
+    """They are occlusion handling: OURS has them unless turned off (the paper's function), the
+    paper's baselines never; occlusion_handling gives a baseline both levels."""
     for method, on in (("ours", True), ("apf", False), ("ps", False)):
         config = config_from_dict({"tracker": {"method": method}})
-        assert config.likelihood.occlusion_aware is None and config.likelihood_params.occlusion_aware is on
+        assert config.likelihood.occlusion_aware is True and config.likelihood_params.occlusion_aware is on
         assert config.likelihood_params.soft_silhouette and config.likelihood_params.subsample == config.likelihood.subsample
-        asked = config_from_dict({"tracker": {"method": method}, "likelihood": {"occlusion_aware": True}})
-        assert asked.likelihood_params.occlusion_aware is True
-        refused = config_from_dict({"tracker": {"method": method}, "likelihood": {"occlusion_aware": False}})
-        assert refused.likelihood_params.occlusion_aware is False
+        off = config_from_dict({"tracker": {"method": method}, "likelihood": {"occlusion_aware": False}})
+        assert off.likelihood_params.occlusion_aware is False
     handled = config_from_dict({"tracker": {"method": "ps", "occlusion_handling": True}})
     assert handled.likelihood_params.occlusion_aware is True
-    with pytest.raises(ConfigError, match=r"occlusion_aware true or false \(or unset\), got 1"):
+    with pytest.raises(ConfigError, match=r"\[likelihood\]: 'occlusion_aware' must be bool, got int 1"):
         config_from_dict({"likelihood": {"occlusion_aware": 1}})
 
 
@@ -93,7 +91,7 @@ def test_a_file_that_sets_one_key_keeps_every_other_default_of_the_tracker():
     assert config.n_particles == 400
     assert config.likelihood == TrackerConfig().likelihood and config.likelihood_params.occlusion_aware
     assert config.grid == TrackerConfig().grid and config.occlusion == TrackerConfig().occlusion
-    assert config_from_dict({"likelihood": {"coarse_subsample": 8}}).likelihood.soft_silhouette
+    assert config_from_dict({"likelihood": {"subsample": 8}}).likelihood.soft_silhouette
 
 
 def test_the_example_configurations_load_and_change_only_what_they_say():
@@ -101,13 +99,8 @@ def test_the_example_configurations_load_and_change_only_what_they_say():
 
     examples = Path(__file__).resolve().parent.parent / "examples"
     fast = load_config(examples / "fast.toml")
-    assert (fast.likelihood.subsample, fast.likelihood.coarse_subsample) == (8, 8)
+    assert fast.likelihood.subsample == 8
     assert fast.likelihood.soft_silhouette and fast.likelihood_params.occlusion_aware and fast.method == TrackerConfig().method
-    assert fast.likelihood.occlusion_aware is None  # unset: with the method's occlusion handling
-    strong = load_config(examples / "baselines_occlusion_aware.toml")
-    assert strong.likelihood.occlusion_aware is True and dataclasses.replace(strong, method="ps").likelihood_params.occlusion_aware
     paper = load_config(examples / "paper_likelihood.toml")
-    assert not paper.likelihood.soft_silhouette and not paper.likelihood.occlusion_aware
+    assert not paper.likelihood.soft_silhouette and not paper.likelihood_params.occlusion_aware and paper.handles_occlusion
     assert paper.likelihood.subsample == TrackerConfig().likelihood.subsample
-    torso = load_config(examples / "track_hidden_torso.toml")
-    assert torso.occlusion.track_hidden_torso and not TrackerConfig().occlusion.track_hidden_torso

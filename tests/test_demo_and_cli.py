@@ -256,7 +256,7 @@ def test_the_readme_python_example_runs_and_prints_the_poses_track_writes(demo, 
     from pathlib import Path
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    code = re.search(r"## Library\n.*?```python\n(.*?)```", readme, re.S).group(1)
+    code = re.search(r"## Python\n.*?```python\n(.*?)```", readme, re.S).group(1)
     assert 10 <= len(code.strip().splitlines()) <= 20 and '"demo_output/scene"' in code
     out, _ = demo
     exec(compile(code.replace('"demo_output/scene"', repr(str(out / "scene"))), "README.md", "exec"), {})

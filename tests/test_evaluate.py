@@ -356,31 +356,12 @@ def test_a_result_of_an_earlier_version_is_recomputed_and_an_unset_key_still_mat
     no_resolved = {k: v for k, v in stored.items() if k != "resolved"}
     assert not _up_to_date(write_result(tmp_path / "old.npz", no_resolved, arrays), stored)
     older = json.loads(json.dumps(stored))
-    del older["config"]["occlusion"]["track_hidden_torso"]
+    del older["config"]["occlusion"]["widen"]  # a key this version has and that one had not
     assert not _up_to_date(write_result(tmp_path / "older.npz", older, arrays), stored)
     unset = json.loads(json.dumps(stored))
     unset["config"]["n_layers"] = None
     assert _up_to_date(write_result(tmp_path / "unset.npz", unset, arrays), {**unset, "config": {
         k: v for k, v in unset["config"].items() if k != "n_layers"}})
-
-
-def test_an_unset_occlusion_aware_matches_a_result_that_wrote_out_what_it_stands_for(reference, tmp_path):
-    """Results stored while the tracker gave every method the occlusion-aware pixels hold
-    ``occlusion_aware: true``; unset now means "with occlusion handling": still OURS' value, not
-    the baselines'."""
-    for method, same in (("ours", True), ("apf", False)):
-        path = reference / "runs" / f"{SEQUENCES[0]}__{method}__run0.npz"
-        result = read_result(path)
-        assert result.params["config"]["likelihood"]["occlusion_aware"] is None  # the default now
-        old = json.loads(json.dumps(result.params))
-        old["config"]["likelihood"]["occlusion_aware"] = True
-        arrays = {name: getattr(result, name) for name in ("errors_m", "estimated_m", "truth_m", "visible", "in_view", "step_s")}
-        copy = write_result(tmp_path / path.name, old, {**arrays, "fps": result.fps, "person_ids": np.array(result.person_ids),
-                                                        "skipped_frames": result.skipped_frames})
-        assert _up_to_date(copy, result.params) == same
-        explicit = json.loads(json.dumps(result.params))
-        explicit["config"]["likelihood"]["occlusion_aware"] = True  # asked for by name: matches either way
-        assert _up_to_date(copy, explicit)
 
 
 def test_sigkill_and_restart_lose_nothing_and_give_the_same_report(reference, suite, tmp_path):
@@ -457,7 +438,7 @@ def test_a_failing_job_is_named_and_the_finished_ones_are_kept(suite, tmp_path, 
 
 def test_background_sections_score_the_masked_sequences_and_the_chair(suite, tmp_path):
     from occlupose.evaluation import background_sections
-    from occlupose.evaluation.background import chair_scenario
+    from occlupose.evaluation.behaviours import chair_scenario
 
     sections = background_sections([suite], tmp_path / "report", progress=False, chair=chair_scenario(duration_s=3.0, move_at_s=1.2))
     [(title, text)] = sections

@@ -1,6 +1,6 @@
 """The hypothesis renderer and the observation function of III-C.2 (``occlupose.hypotheses``).
 
-The naive twin renders in the world frame, per part, with every ray of the grid (no culling), and
+The naive twin (tests/naive.py) renders in the world frame, per part, with every ray of the grid (no culling), and
 solves each surface's quadratic in the part's own frame; the kernel works in the camera frame with
 culled rectangles. They must agree on seeded random hypotheses, including parts that cross the
 camera plane, lie behind it, or have no length.
@@ -12,85 +12,16 @@ import numpy as np
 import pytest
 
 from occlupose.camera import Camera, Intrinsics
-from occlupose.hypotheses import (Likelihood, LikelihoodParams, RegionOfInterest, log_likelihood, render, render_bases, sigma,
-                                  sigma_over_base)
+from occlupose.hypotheses import Likelihood, LikelihoodParams, log_likelihood, render_bases, sigma, sigma_over_base
+from occlupose.raycast import RegionOfInterest, render
+
+from naive import naive_render, naive_sigma
 
 SMALL = Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48)
 SMALL_DISTORTED = Intrinsics(58.0, 61.0, 30.0, 25.0, 64, 48, distortion=(0.12, -0.05, 0.002, -0.001, 0.01))
 KINECT = Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
 EYE, TARGET = (0.0, -3.0, 1.0), (0.0, 0.0, 1.0)
 ARM = [2, 3]  # the right arm in standing_person
-
-
-# --------------------------------------------------------------------------------------------
-# the naive twin
-
-
-def _first_root(qa, qb, qc, valid):
-    """Smallest root t > 1e-6 of qa t^2 + qb t + qc = 0 that satisfies ``valid(t)``; inf where none."""
-    best = np.full(qa.shape, np.inf)
-    disc = qb * qb - 4 * qa * qc
-    ok = (disc >= 0) & (np.abs(qa) > 1e-15)
-    sq = np.sqrt(np.where(ok, disc, 0.0))
-    for sign in (-1.0, 1.0):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (-qb + sign * sq) / (2 * qa)
-        good = ok & (t > 1e-6) & valid(t)
-        best = np.where(good & (t < best), t, best)
-    return best
-
-
-def naive_part(origin, dirs, a, b, r0, r1):
-    """Ray parameter (per unit of camera z) of the first hit with one part, inf if none.
-
-    origin : (3,) world; dirs : (M, 3) world directions with unit camera-z component.
-    """
-    best = np.full(len(dirs), np.inf)
-    for centre, r in ((a, r0), (b, r1)):
-        m = origin - centre
-        best = np.minimum(best, _first_root((dirs * dirs).sum(1), 2 * dirs @ m, np.full(len(dirs), m @ m - r * r),
-                                            lambda t: np.ones(t.shape, bool)))
-    length = np.linalg.norm(b - a)
-    if length > 1e-9:
-        e3 = (b - a) / length
-        helper = np.eye(3)[np.argmin(np.abs(e3))]
-        e1 = np.cross(e3, helper)
-        e1 /= np.linalg.norm(e1)
-        frame = np.stack([e1, np.cross(e3, e1), e3])  # rows: local axes
-        o, d = frame @ (origin - a), dirs @ frame.T
-        k = (r1 - r0) / length
-        rz = r0 + k * o[2]  # (ox + t dx)^2 + (oy + t dy)^2 = (r0 + k (oz + t dz))^2
-        qa = d[:, 0] ** 2 + d[:, 1] ** 2 - (k * d[:, 2]) ** 2
-        qb = 2 * (o[0] * d[:, 0] + o[1] * d[:, 1] - k * rz * d[:, 2])
-        qc = np.full(len(d), o[0] ** 2 + o[1] ** 2 - rz ** 2)
-        best = np.minimum(best, _first_root(qa, qb, qc, lambda t: (o[2] + t * d[:, 2] >= 0) & (o[2] + t * d[:, 2] <= length)))
-    return best
-
-
-def naive_render(camera, stride, segments, radii, active=None):
-    """z-buffer of every active part over the grid of pixels sampled every ``stride``; 0 = no part."""
-    rays = camera.ray_map[::stride, ::stride].astype(np.float64)
-    shape = rays.shape[:2]
-    rays = np.concatenate([rays.reshape(-1, 2), np.ones((rays.shape[0] * rays.shape[1], 1))], axis=1)
-    dirs = rays @ camera.T_world_camera[:3, :3].T
-    origin = camera.T_world_camera[:3, 3]
-    zbuf = np.full(len(dirs), np.inf)
-    for p in range(len(segments)):
-        if active is None or active[p]:
-            zbuf = np.minimum(zbuf, naive_part(origin, dirs, segments[p, 0], segments[p, 1], radii[p, 0], radii[p, 1]))
-    return np.where(np.isfinite(zbuf), zbuf, 0.0).reshape(shape)
-
-
-def naive_sigma(rendered, depth_m, mask, stride, D_m=0.10, f_mismatch=1.0):
-    """The written-out observation function on the sampled grid."""
-    d_r = depth_m[::stride, ::stride].astype(np.float64)
-    observed = mask[::stride, ::stride] & (d_r > 0)
-    drawn = rendered > 0
-    f = np.zeros(rendered.shape)
-    both = drawn & observed
-    f[both] = np.minimum(np.abs(rendered[both] - d_r[both]) / D_m, 1.0)
-    f[drawn ^ observed] = f_mismatch
-    return float((f ** 2).sum())
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,13 +273,13 @@ def test_unknown_pixels_without_a_reading_cost_nothing_where_drawn(observed, str
     """Our extension: a pixel with no reading where ``unknown`` holds (a static surface was measured
     there before) cannot tell; a part drawn on it costs nothing. Pixels with a reading, and pixels
     without one outside ``unknown``, score as in the paper; the kernels agree with the written-out
-    function on random hypotheses (every kernel path: sigma, coarse, over shared bases)."""
+    function on random hypotheses (every kernel path: sigma, over shared bases)."""
     camera, depth, mask, seg, rad = observed
     rng = np.random.default_rng(5)
     holes = depth * (rng.random(camera.shape) > 0.3)  # a third of the pixels read nothing
     unknown = rng.random(camera.shape) > 0.5
     segs = seg[None] + rng.normal(0, 0.05, (6, 1, 1, 3))
-    params = LikelihoodParams(subsample=stride, coarse_subsample=stride)
+    params = LikelihoodParams(subsample=stride)
     like = Likelihood.from_cameras([camera], [holes], [mask], params, unknown=[unknown])
     paper = Likelihood.from_cameras([camera], [holes], [mask], params)
     fast, full = like.sigma(segs, rad), paper.sigma(segs, rad)
@@ -363,7 +294,6 @@ def test_unknown_pixels_without_a_reading_cost_nothing_where_drawn(observed, str
     moved[2:6] = True
     bases = like.render_bases(segs, rad, ~moved)
     np.testing.assert_allclose(like.sigma_over(bases, np.arange(len(segs)), segs, rad, moved), fast, atol=1e-8)
-    np.testing.assert_allclose(like.coarse_sigma(segs, rad), fast, atol=1e-8)
 
 
 def test_a_hypothesis_away_from_the_label_is_charged_for_all_its_pixels(observed):
@@ -475,17 +405,6 @@ def test_bad_observations_and_parameters_are_rejected(observed):
         LikelihoodParams(subsample=2.0)
     with pytest.raises(ValueError, match="params of type LikelihoodParams"):
         Likelihood(camera, depth, mask, params={"D_m": 0.1})
-
-
-def test_the_coarse_sigma_is_the_coarse_grid_scaled_to_the_fine_one(observed):
-    camera, depth, mask, seg, rad = observed
-    segs = seg[None] + np.random.default_rng(4).normal(0, 0.05, (6, 10, 1, 3))
-    like = Likelihood(camera, depth, mask, LikelihoodParams(subsample=4, coarse_subsample=8))
-    coarse = sigma(RegionOfInterest.from_observation(camera, depth, mask, 8), segs, rad)
-    np.testing.assert_allclose(like.coarse_sigma(segs, rad), 4.0 * coarse)
-    np.testing.assert_allclose(like.coarse_sigma(segs, rad), like.sigma(segs, rad), rtol=0.25)  # about the same scale
-    same = Likelihood(camera, depth, mask, LikelihoodParams(subsample=4, coarse_subsample=4))
-    np.testing.assert_array_equal(same.coarse_sigma(segs, rad), same.sigma(segs, rad))
 
 
 @pytest.mark.parametrize("wall_m, charged", [(2.0, False), (2.95, True), (4.0, True)])

@@ -145,7 +145,7 @@ def test_the_worst_five_rank_a_never_tracked_sequence_first_and_break_ties_by_er
 
 # ----------------------------------------------------------------------------------- tags and files
 def test_sequence_tags_are_read_from_scenario_json(tmp_path):
-    from occlupose.evaluation.background import chair_scenario
+    from occlupose.evaluation.behaviours import chair_scenario
 
     assert sequence_tags(tmp_path) == ()  # no scenario.json
     scenario = dataclasses.asdict(chair_scenario())

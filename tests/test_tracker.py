@@ -14,12 +14,12 @@ from occlupose.grid import GridBox, OccupancyGrid
 from occlupose.labelling import Labeller
 from occlupose.occlusion import JOINT_PART, PartVisibility, spheres_seen
 from occlupose.scene import Blob, Box, Scene
-from occlupose.body import LEG_PARTS, LIMB_DOFS
+from occlupose.body import LIMB_DOFS
 from occlupose.lifecycle import acquisition, recovery
 from occlupose.lifecycle.acquisition import velocity, walking_heading
 from occlupose.lifecycle.sizing import GROW_FRAMES, BodySize, initial_body
 from occlupose.person import PersonTracker, floor_leg_angles
-from occlupose.scoring import DIFFUSION, Scorer, active_dofs, floor_penetration, state_model
+from occlupose.scoring import Scorer, active_dofs, floor_penetration, state_model
 from occlupose.tracker import Tracker, TrackerConfig
 
 CAM = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
@@ -66,23 +66,14 @@ def test_legs_behind_a_low_wall_are_hidden_and_their_children_follow():
     assert len(JOINT_PART) == 15 and state.joints.all()
 
 
-def test_a_torso_hidden_below_a_seen_head_pauses_unless_tracked_through_the_head():
-    from occlupose.occlusion import OcclusionParams
-
+def test_a_torso_hidden_below_a_seen_head_pauses():
+    """The paper (III-D): a hidden torso pauses the person, its children follow it, even with the head
+    seen over a chest-high wall (tracking the torso through the head lost: docs/decisions.md)."""
     shape = BodyShape()
     pose = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)
     chest_high = grid_seeing(ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 1.5), "chest-high wall"),))
     paper = PartVisibility().update(pose, shape, chest_high)
-    assert paper.paused and not paper.visible.any()  # the paper: a hidden torso pauses, its children follow it
-    state = PartVisibility(OcclusionParams(track_hidden_torso=True)).update(pose, shape, chest_high)
-    names = dict(zip(PART_NAMES, state.visible))
-    assert not state.paused and names["torso"] and names["head"]  # the head, seen, places the torso
-    assert not any(names[n] for n in ("left_thigh", "right_shin", "left_forearm"))  # the rest stays hidden
-    hidden = PartVisibility(OcclusionParams(track_hidden_torso=True)).update(
-        pose, shape, grid_seeing(ROOM + (Box((-1.5, -0.3, 0.0), (1.5, -0.2, 2.5), "screen"),)))
-    assert hidden.paused and not hidden.visible.any()  # nothing seen: paused as in the paper
-    with pytest.raises(ValueError, match="Expected track_hidden_torso true or false, got 1"):
-        OcclusionParams(track_hidden_torso=1)
+    assert paper.paused and not paper.visible.any()
 
 
 def test_pixels_without_a_reading_hide_nothing_when_given_as_blank():
@@ -284,43 +275,6 @@ def test_hidden_legs_stand_on_the_floor_under_the_pelvis():
     assert floor_leg_angles(0.45, 0.0, shape)[1] > np.radians(75)  # seated: the thigh about horizontal
 
 
-def test_the_diffusion_scale_scales_the_motion_model_and_the_start_spread():
-
-    np.testing.assert_allclose(state_model(0.5).sigma, 0.5 * DIFFUSION)
-    with pytest.raises(ValueError, match="diffusion_scale"):
-        TrackerConfig(diffusion_scale=0.0)
-    # the same seed and scale give the same poses; another scale, other poses
-    blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=20, height_m=1.75, radius_m=0.2)
-    scene = Scene((CAM,), ROOM, (blob,), n_frames=12)
-    poses = {}
-    for scale in (1.0, 0.5):
-        tracker = Tracker([CAM], BOX, TrackerConfig(n_particles=30, n_layers=2, diffusion_scale=scale), seed=3)
-        poses[scale] = [p.pose for f in range(12) for p in tracker.step(scene.render(f), f).people]
-    assert poses[1.0] and len(poses[1.0]) == len(poses[0.5])
-    assert not np.allclose(poses[1.0][-1], poses[0.5][-1])
-
-
-def test_hidden_legs_are_searched_while_the_person_walks_when_configured():
-    visible = np.ones(N_PARTS, bool)
-    visible[[7, 9]] = False  # both shins hidden (behind a couch)
-    visible[3] = False  # and the left forearm
-    legs = list(LEG_PARTS)
-    assert [PART_NAMES[p] for p in legs] == ["left_thigh", "left_shin", "right_thigh", "right_shin"]
-
-    def searched(mode, heading):
-        return PersonTracker._searched_parts(SimpleNamespace(config=TrackerConfig(search_hidden_legs=mode), heading=heading), visible)
-
-    assert searched("walking", 0.5)[legs].all() and not searched("walking", 0.5)[3]  # walking: the legs, never the arm
-    assert searched("walking", None).tolist() == visible.tolist()  # standing: the paper's visible parts only
-    assert searched("always", None)[legs].all() and not searched("always", None)[3]
-    for mode in (None, "never"):  # the default: the paper's
-        assert searched(mode, 0.5).tolist() == visible.tolist()
-    assert TrackerConfig().hidden_legs_search == "never"
-    with pytest.raises(ValueError, match="search_hidden_legs 'walking', 'always' or 'never', got 'sometimes'"):
-        TrackerConfig(search_hidden_legs="sometimes")
-
-
-
 def test_a_person_started_again_after_a_pause_keeps_the_facing_it_had():
     """A restart after a pause (reinit_after_frames) starts from the yaw held while paused, not from
     the cameras' side with a wide spread, where a cylinder body could come back facing away."""
@@ -359,7 +313,7 @@ def test_the_torso_yaw_is_searched_only_while_some_limb_is():
     from occlupose.filters import Combined, ParticleFilter
 
     rng = np.random.default_rng(0)
-    particles = ParticleFilter(state_model(1.0), Combined(30, 2, 0.3))
+    particles = ParticleFilter(state_model(), Combined(30, 2, 0.3))
     particles.init(np.zeros(25), np.full(25, 0.2), rng)
     before = particles.particles.copy()
     estimate = particles.step(lambda x, dofs: -np.abs(x[:, 3]) - np.abs(x[:, 0]), rng, active=active_dofs(torso_and_head))
@@ -431,7 +385,8 @@ def test_the_scorer_draws_moved_parts_over_cached_bases_as_the_full_sigma_would(
     """A partition's layers: the fixed parts are drawn once per distinct particle and reused while
     the particles are copies of those (resampling), re-drawn when a new one appears."""
     from occlupose.body import PARTITION_DOFS
-    from occlupose.hypotheses import Likelihood, LikelihoodParams, render
+    from occlupose.hypotheses import Likelihood, LikelihoodParams
+    from occlupose.raycast import render
 
     shape = BodyShape()
     truth = neutral_pose((0.0, 0.5, shape.standing_pelvis_height_m), -np.pi / 2)

@@ -6,13 +6,6 @@ proximal and distal axis end points of every part), with ``radii : (P, 2)`` metr
 distal), shared by all N hypotheses, and an optional ``active_parts : (P,)`` bool: hidden parts are
 neither rendered nor scored, as the paper estimates visible parts only.
 
-**The shape of a part** is a truncated cone with spherical caps: the union of the conical frustum
-between the two end points (radius interpolated linearly along the axis), a sphere of radius
-``r0`` at the proximal end and one of radius ``r1`` at the distal end. The flat ends of the frustum
-lie inside the spheres, so joints look round and two parts meeting at a joint leave no gap. (It is
-not the convex hull of the two spheres: where ``r0 != r1`` the cone meets the spheres at a slight
-crease; for limbs' tapers that is far below a pixel.)
-
 **The observation function** (III-C.2), per camera::
 
     sigma = sum over pixels p of f(p)^2, with
@@ -39,11 +32,8 @@ mask from stage 2 where the depth has a reading. Readings of the paper, all in `
 * **Several cameras**: sigma is the sum of the cameras' sigmas (independent observations).
 * The weight is ``w = exp(-beta * sigma)``, ``beta = 1`` in the paper (:func:`log_likelihood`).
 
-**The kernel** works in the camera frame (each part's end points are moved there as it is prepared, rays are
-``(x, y, 1)`` per unit of z, so the ray parameter is the z-depth), in parallel over hypotheses.
-Each part is culled: the two end spheres are projected exactly to normalised image bounds (the
-projection of the part is the convex hull of theirs), mapped to the grid's rows and columns by the
-rays' own bounds (so distortion is handled), and only the rays inside are tested.
+The hypotheses are drawn by :mod:`occlupose.raycast` (the renderer: ray-cast truncated cones, a
+z-buffer, the sampled pixel grid :class:`~occlupose.raycast.RegionOfInterest`); this module scores them.
 """
 
 from __future__ import annotations
@@ -53,17 +43,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._jit import njit_parallel, njit_serial, prange
-from ._validate import check_float_depth
 from .camera import Camera
+from .raycast import _COLUMNS, _FAR, _HIT, RegionOfInterest, _check_hypotheses, _grow, _prepare, _world, _zbuffer, check_stride, render
 
-__all__ = ["LikelihoodParams", "RegionOfInterest", "Likelihood", "RenderedBase", "sigma", "render", "render_bases",
-           "sigma_over_base", "log_likelihood"]
-
-_FAR = 1e30  # "no hit": finite, kernels are compiled with fastmath
-_HIT = 1e29  # anything below is a hit
-_T_MIN = 1e-6  # the nearest z-depth that counts as a hit (m)
-_NEAR_PLANE = 1e-3  # an end sphere closer than this to the camera plane: test the whole image
-
+__all__ = ["LikelihoodParams", "Likelihood", "RenderedBase", "sigma", "render_bases", "sigma_over_base", "log_likelihood"]
 
 @dataclass(frozen=True)
 class LikelihoodParams:
@@ -76,252 +59,33 @@ class LikelihoodParams:
     soft_silhouette : our extension (off = the paper): a rendered pixel outside the label's mask whose
         measured depth lies within D of the rendered surface scores f1 instead of the mismatch
         penalty, so a label that lost the cells of a still body part does not push the body away.
-    coarse_subsample : our extension for speed: the pixel stride of :meth:`Likelihood.coarse_sigma`,
-        which the tracker uses for searches that move the whole body at once (the torso partition),
-        where large parts decide; its sigma is scaled by ``(coarse_subsample / subsample)**2`` so it
-        stays comparable. Equal to ``subsample``: off.
     occlusion_aware : our extension (off = the paper): a rendered pixel outside the mask whose
         measured surface lies more than D in front of the rendered one (a couch before the legs)
         costs nothing: the model is hidden there, the pixel cannot tell. Part-level occlusion
         handling (III-D) drops parts the grid says are hidden; this covers the pixels of parts it
-        keeps, and the model's errors in depth it cannot see. It is occlusion handling too, so
-        ``None`` (unset) lets :class:`~occlupose.tracker.TrackerConfig` decide: on where the method
-        handles occlusion (OURS), off for the baselines, as in the paper; read here, None is off.
+        keeps, and the model's errors in depth it cannot see. It is occlusion handling too: the
+        tracker sets it from :attr:`~occlupose.tracker.TrackerConfig.handles_occlusion` (on for
+        OURS, off for the baselines, as in the paper).
     """
 
     D_m: float = 0.10
     f_mismatch: float = 1.0
     subsample: int = 4
     soft_silhouette: bool = False
-    coarse_subsample: int = 4
-    occlusion_aware: bool | None = False
+    occlusion_aware: bool = False
 
     def __post_init__(self):
         for name in ("soft_silhouette", "occlusion_aware"):
             value = getattr(self, name)
-            if not isinstance(value, (bool, np.bool_)) and not (name == "occlusion_aware" and value is None):
-                raise ValueError(f"Expected {name} true or false{' (or unset)' if name == 'occlusion_aware' else ''}, got {value!r}")
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"Expected {name} true or false, got {value!r}")
         for name in ("D_m", "f_mismatch"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"Expected {name} a finite number >= 0, got {value!r}")
         if self.D_m <= 0:
             raise ValueError(f"Expected D_m > 0 (metres), got {self.D_m!r}")
-        for name in ("subsample", "coarse_subsample"):
-            s = getattr(self, name)
-            if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 1 <= s <= 64:
-                raise ValueError(f"Expected {name} an integer in 1..64 (pixels), got {s!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class RegionOfInterest:
-    """One camera's observation of one person, on the grid of pixels sampled every ``stride``.
-
-    The grid covers the whole image (pixels ``0, stride, 2 stride, ...`` in u and v); ``box`` is the
-    region of interest proper, the grid box of the observed silhouette, outside which the observation
-    is empty.
-
-    camera : the camera; ``T_camera_world`` moves hypotheses into its frame.
-    u_px : (nu,) int64 and v_px : (nv,) int64, the sampled columns and rows (pixels).
-    rays : (nv, nu, 2) float64, undistorted normalised coordinates (x/z, y/z) of the sampled pixels.
-    depth_m : (nv, nu) float64 observed z-depth (metres, 0 = no reading; -1 = no reading where
-        ``unknown`` holds: the pixel cannot tell, a part rendered there costs nothing).
-    silhouette : (nv, nu) bool, the mask where the depth has a reading.
-    soft_ok : (nv, nu) bool, where ``soft_silhouette`` may count a depth match outside the mask
-        (the tracker excludes the static background: a body must not be rewarded for lying on the couch).
-    box : (4,) int64 ``(row0, row1, col0, col1)``, half-open grid box of the silhouette (all 0 if empty).
-    x_bounds : (nu, 2) and y_bounds : (nv, 2), min and max of the rays' x per column and y per row
-        (used to cull parts).
-    """
-
-    camera: Camera
-    stride: int
-    u_px: np.ndarray
-    v_px: np.ndarray
-    rays: np.ndarray
-    depth_m: np.ndarray
-    silhouette: np.ndarray
-    soft_ok: np.ndarray
-    box: np.ndarray
-    x_bounds: np.ndarray
-    y_bounds: np.ndarray
-
-    @classmethod
-    def from_observation(cls, camera: Camera, depth_m, mask, subsample: int = 4, soft_ok=None,
-                         unknown=None) -> "RegionOfInterest":
-        """Sample ``depth_m : (H, W)`` (metres, 0 = no reading), ``mask : (H, W) bool``, ``soft_ok :
-        (H, W) bool`` (None: everywhere) and ``unknown : (H, W) bool`` (None: nowhere; pixels without
-        a reading there cannot tell, see :class:`LikelihoodParams`) every ``subsample`` pixels."""
-        if not isinstance(camera, Camera):
-            raise ValueError(f"Expected camera of type Camera, got {type(camera).__name__}")
-        LikelihoodParams(subsample=subsample)  # validates the stride
-        depth = np.asarray(depth_m)
-        if depth.shape != camera.shape or depth.dtype.kind != "f":
-            raise ValueError(f"Expected depth_m as a float array of shape {camera.shape} for camera {camera.name!r}, "
-                             f"got {depth.dtype} with shape {depth.shape}")
-        check_float_depth(depth, "depth_m")
-        mask = np.asarray(mask)
-        if mask.shape != camera.shape or mask.dtype != np.bool_:
-            raise ValueError(f"Expected mask as a bool array of shape {camera.shape} for camera {camera.name!r}, "
-                             f"got {mask.dtype} with shape {mask.shape}")
-        if soft_ok is None:
-            soft_ok = np.ones(camera.shape, dtype=np.bool_)
-        soft_ok = np.asarray(soft_ok)
-        if soft_ok.shape != camera.shape or soft_ok.dtype != np.bool_:
-            raise ValueError(f"Expected soft_ok as a bool array of shape {camera.shape} for camera {camera.name!r}, "
-                             f"got {soft_ok.dtype} with shape {soft_ok.shape}")
-        if unknown is not None:
-            unknown = np.asarray(unknown)
-            if unknown.shape != camera.shape or unknown.dtype != np.bool_:
-                raise ValueError(f"Expected unknown as a bool array of shape {camera.shape} for camera {camera.name!r}, "
-                                 f"got {unknown.dtype} with shape {unknown.shape}")
-        s = int(subsample)
-        soft_ok = np.ascontiguousarray(soft_ok[::s, ::s])
-        rays = np.ascontiguousarray(camera.ray_map[::s, ::s], dtype=np.float64)
-        depth = np.array(depth[::s, ::s], dtype=np.float64)
-        silhouette = np.ascontiguousarray(mask[::s, ::s] & (depth > 0))
-        if unknown is not None:
-            depth[(depth <= 0) & unknown[::s, ::s]] = -1.0
-        rows, cols = np.flatnonzero(silhouette.any(axis=1)), np.flatnonzero(silhouette.any(axis=0))
-        box = np.array([rows[0], rows[-1] + 1, cols[0], cols[-1] + 1] if rows.size else [0, 0, 0, 0], dtype=np.int64)
-        pad = 1e-12
-        x_bounds = np.stack([rays[:, :, 0].min(axis=0) - pad, rays[:, :, 0].max(axis=0) + pad], axis=1)
-        y_bounds = np.stack([rays[:, :, 1].min(axis=1) - pad, rays[:, :, 1].max(axis=1) + pad], axis=1)
-        grid = (np.arange(0, camera.shape[1], s, dtype=np.int64), np.arange(0, camera.shape[0], s, dtype=np.int64))
-        arrays = (rays, depth, silhouette, soft_ok, box, x_bounds, y_bounds) + grid
-        for array in arrays:
-            array.setflags(write=False)
-        return cls(camera, s, grid[0], grid[1], rays, depth, silhouette, soft_ok, box, x_bounds, y_bounds)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """Grid shape ``(nv, nu)``."""
-        return self.silhouette.shape
-
-
-# ---------------------------------------------------------------------------------------------
-# kernels, in the camera frame. A part's row in the table: a xyz, b xyz, r0, r1, unit axis xyz,
-# length, k = dr/dh, |a|^2 - r0^2, |b|^2 - r1^2, h of the camera centre, r there, the cone's constant
-# term, 1 + k^2 (everything that does not depend on the ray).
-_COLUMNS = 19
-
-
-@njit_serial
-def _sphere_t(cd, dd, cc, best):
-    """Nearer of ``best`` and the first root t > _T_MIN of dd t^2 - 2 cd t + cc = 0 (a ray on a sphere)."""
-    disc = cd * cd - dd * cc
-    if disc < 0.0:
-        return best
-    sq = np.sqrt(disc)
-    t = (cd - sq) / dd
-    if t <= _T_MIN:
-        t = (cd + sq) / dd
-    return t if _T_MIN < t < best else best
-
-
-@njit_serial
-def _ray_part(x, y, table, p, best):
-    """Nearer of ``best`` and the z-depth at which the ray (x, y, 1) first meets part ``p``."""
-    dd = x * x + y * y + 1.0
-    ad = table[p, 0] * x + table[p, 1] * y + table[p, 2]
-    best = _sphere_t(ad, dd, table[p, 13], best)
-    best = _sphere_t(table[p, 3] * x + table[p, 4] * y + table[p, 5], dd, table[p, 14], best)
-    length = table[p, 11]
-    if length <= 0.0:
-        return best
-    # the camera centre m = -a; h = axial coordinate; |m + t d|^2 - h(t)^2 = r(h(t))^2
-    hd = x * table[p, 8] + y * table[p, 9] + table[p, 10]
-    hm, rm, k = table[p, 15], table[p, 16], table[p, 12]
-    qa = dd - table[p, 18] * hd * hd
-    qb = -ad - hm * hd - k * hd * rm
-    qc = table[p, 17]
-    if abs(qa) > 1e-12 * dd:
-        disc = qb * qb - qa * qc
-        if disc >= 0.0:
-            sq = np.sqrt(disc)
-            t = (-qb - sq) / qa
-            h = hm + t * hd
-            if _T_MIN < t < best and 0.0 <= h <= length:
-                best = t
-            t = (-qb + sq) / qa  # from outside, the root above is the entry; this one serves a camera inside
-            h = hm + t * hd
-            if _T_MIN < t < best and 0.0 <= h <= length:
-                best = t
-    elif abs(qb) > 1e-300:
-        t = -qc / (2.0 * qb)
-        h = hm + t * hd
-        if _T_MIN < t < best and 0.0 <= h <= length:
-            best = t
-    return best
-
-
-@njit_serial
-def _sphere_range(c, cz, r):
-    """Exact bounds of c'/z' (c' = x or y) over the sphere, which lies in front of the camera."""
-    den = cz * cz - r * r
-    sq = r * np.sqrt(c * c + den)
-    return (c * cz - sq) / den, (c * cz + sq) / den
-
-
-@njit_serial
-def _index_range(bounds, lo, hi):
-    """Half-open range of the indices whose ray bounds meet [lo, hi]; (0, 0) when none do."""
-    first, last = -1, -1
-    for i in range(bounds.shape[0]):
-        if bounds[i, 1] >= lo and bounds[i, 0] <= hi:
-            if first < 0:
-                first = i
-            last = i
-    if first < 0:
-        return 0, 0
-    return first, last + 1
-
-
-@njit_serial
-def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
-    """Fill each part's row (``seg`` world metres, moved into the camera frame by ``T`` = T_camera_world)
-    and its grid rectangle (row0, row1, col0, col1), empty when inactive."""
-    nv, nu = y_bounds.shape[0], x_bounds.shape[0]
-    for p in range(seg.shape[0]):
-        row = table[p]
-        for c in range(3):
-            row[c] = T[c, 0] * seg[p, 0, 0] + T[c, 1] * seg[p, 0, 1] + T[c, 2] * seg[p, 0, 2] + T[c, 3]
-            row[3 + c] = T[c, 0] * seg[p, 1, 0] + T[c, 1] * seg[p, 1, 1] + T[c, 2] * seg[p, 1, 2] + T[c, 3]
-        row[6], row[7] = radii[p, 0], radii[p, 1]
-        ux, uy, uz = row[3] - row[0], row[4] - row[1], row[5] - row[2]
-        length = np.sqrt(ux * ux + uy * uy + uz * uz)
-        row[11] = length if length > 1e-9 else 0.0
-        if length > 1e-9:
-            row[8], row[9], row[10], row[12] = ux / length, uy / length, uz / length, (row[7] - row[6]) / length
-        row[13] = row[0] * row[0] + row[1] * row[1] + row[2] * row[2] - row[6] * row[6]
-        row[14] = row[3] * row[3] + row[4] * row[4] + row[5] * row[5] - row[7] * row[7]
-        row[15] = -(row[0] * row[8] + row[1] * row[9] + row[2] * row[10])  # h of the camera centre
-        row[16] = row[6] + row[12] * row[15]  # r at that h
-        row[17] = row[13] + row[6] * row[6] - row[15] * row[15] - row[16] * row[16]
-        row[18] = 1.0 + row[12] * row[12]
-        rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = 0, 0, 0, 0
-        if not active[p] or (row[2] + row[6] <= _T_MIN and row[5] + row[7] <= _T_MIN):
-            continue  # inactive, or wholly behind the camera
-        if row[2] - row[6] <= _NEAR_PLANE or row[5] - row[7] <= _NEAR_PLANE:
-            rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = 0, nv, 0, nu
-            continue
-        xa0, xa1 = _sphere_range(row[0], row[2], row[6])
-        xb0, xb1 = _sphere_range(row[3], row[5], row[7])
-        ya0, ya1 = _sphere_range(row[1], row[2], row[6])
-        yb0, yb1 = _sphere_range(row[4], row[5], row[7])
-        r0, r1 = _index_range(y_bounds, min(ya0, yb0), max(ya1, yb1))
-        c0, c1 = _index_range(x_bounds, min(xa0, xb0), max(xa1, xb1))
-        if r1 > r0 and c1 > c0:
-            rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = r0, r1, c0, c1
-
-
-@njit_serial
-def _zbuffer(table, rects, rays, row0, col0, zbuf):
-    """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty)."""
-    for p in range(table.shape[0]):
-        for j in range(rects[p, 0], rects[p, 1]):
-            for i in range(rects[p, 2], rects[p, 3]):
-                zbuf[j - row0, i - col0] = _ray_part(rays[j, i, 0], rays[j, i, 1], table, p, zbuf[j - row0, i - col0])
+        check_stride(self.subsample)
 
 
 @njit_serial
@@ -350,18 +114,6 @@ def _score(zbuf, row0, col0, depth, silhouette, soft_ok, inv_d, mismatch, soft, 
             total += _pixel_score(zbuf[j, i], silhouette[j + row0, i + col0], depth[j + row0, i + col0], inv_d, mismatch,
                                   soft and soft_ok[j + row0, i + col0], occl)
     return total
-
-
-@njit_serial
-def _grow(box, rects):
-    """Grow the half-open box ``(row0, row1, col0, col1)`` (empty when row1 <= row0) over the non-empty rects."""
-    for p in range(rects.shape[0]):
-        if rects[p, 1] > rects[p, 0]:
-            if box[1] <= box[0]:
-                box[:] = rects[p]
-            else:
-                box[0], box[1] = min(box[0], rects[p, 0]), max(box[1], rects[p, 1])
-                box[2], box[3] = min(box[2], rects[p, 2]), max(box[3], rects[p, 3])
 
 
 @njit_parallel
@@ -431,58 +183,13 @@ def _over_base_kernel(segs, T, radii, moved, base_index, base_box, base_z, base_
         out[n] = total
 
 
-@njit_serial
-def _render_kernel(seg, T, radii, active, rays, x_bounds, y_bounds, out):
-    """z-depth of one hypothesis ``seg : (P, 2, 3)`` (world, ``T`` = T_camera_world) on the whole grid; 0 = no hit."""
-    table = np.zeros((seg.shape[0], _COLUMNS))
-    rects = np.zeros((seg.shape[0], 4), dtype=np.int64)
-    _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects)
-    out[:, :] = _FAR
-    _zbuffer(table, rects, rays, 0, 0, out)
-    for j in range(out.shape[0]):
-        for i in range(out.shape[1]):
-            if out[j, i] >= _HIT:
-                out[j, i] = 0.0
-
-
 # ---------------------------------------------------------------------------------------------
 # fronts
-
-
-def _check_hypotheses(segments, radii, active_parts, batched: bool):
-    expected = "(N, P, 2, 3)" if batched else "(P, 2, 3)"
-    try:
-        segs = np.asarray(segments, dtype=np.float64)
-        rad = np.asarray(radii, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Expected segments {expected} and radii (P, 2) as numbers, got {exc}") from exc
-    if segs.ndim != (4 if batched else 3) or segs.shape[-2:] != (2, 3):
-        raise ValueError(f"Expected segments with shape {expected} (world metres), got shape {segs.shape}")
-    n_parts = segs.shape[-3]
-    if rad.shape != (n_parts, 2):
-        raise ValueError(f"Expected radii with shape ({n_parts}, 2) for {n_parts} parts, got shape {rad.shape}")
-    if not np.isfinite(segs).all():
-        raise ValueError(f"Expected finite segments, got {np.count_nonzero(~np.isfinite(segs))} NaN or infinite values")
-    if not (np.isfinite(rad).all() and (rad > 0).all()):
-        raise ValueError(f"Expected finite radii > 0 (metres), got {rad.tolist()}")
-    if active_parts is None:
-        active = np.ones(n_parts, dtype=np.bool_)
-    else:
-        active = np.asarray(active_parts)
-        if active.shape != (n_parts,) or active.dtype != np.bool_:
-            raise ValueError(f"Expected active_parts as a bool array with shape ({n_parts},), "
-                             f"got {active.dtype} with shape {active.shape}")
-    return segs, np.ascontiguousarray(rad), np.ascontiguousarray(active)
 
 
 def _check_params(params) -> None:
     if not isinstance(params, LikelihoodParams):
         raise ValueError(f"Expected params of type LikelihoodParams, got {type(params).__name__}")
-
-
-def _world(segs: np.ndarray) -> np.ndarray:
-    """Segments as the kernels take them (world metres; each kernel moves them to the camera frame)."""
-    return np.ascontiguousarray(segs, dtype=np.float64)
 
 
 def sigma(roi: RegionOfInterest, segments, radii, active_parts=None, params: LikelihoodParams = LikelihoodParams()) -> np.ndarray:
@@ -559,16 +266,6 @@ def sigma_over_base(roi: RegionOfInterest, base: RenderedBase, base_index, segme
     return out
 
 
-def render(roi: RegionOfInterest, segments, radii, active_parts=None) -> np.ndarray:
-    """z-depth ``(nv, nu)`` float64 (metres, 0 = no part) of one hypothesis ``segments : (P, 2, 3)`` on the roi's grid."""
-    if not isinstance(roi, RegionOfInterest):
-        raise ValueError(f"Expected roi of type RegionOfInterest, got {type(roi).__name__}")
-    segs, rad, active = _check_hypotheses(segments, radii, active_parts, batched=False)
-    out = np.empty(roi.shape)
-    _render_kernel(_world(segs), roi.camera.T_camera_world, rad, active, roi.rays, roi.x_bounds, roi.y_bounds, out)
-    return out
-
-
 def log_likelihood(sigma_value, beta: float = 1.0) -> np.ndarray:
     """``log w = -beta * sigma`` (the paper: ``w ~ exp(-sigma)``, beta = 1; annealing layers raise beta)."""
     return -float(beta) * np.asarray(sigma_value, dtype=np.float64)
@@ -585,7 +282,7 @@ class Likelihood:
         _check_params(params)
         self.rois = (RegionOfInterest.from_observation(camera, depth_m, mask, params.subsample),)
         self.params = params
-        self._views, self._coarse, self._judged = ((camera, depth_m, mask, None, None),), None, None
+        self._judged = None
 
     @classmethod
     def from_cameras(cls, cameras, depths_m, masks, params: LikelihoodParams = LikelihoodParams(), soft_ok=None,
@@ -604,20 +301,11 @@ class Likelihood:
         self = cls.__new__(cls)
         if len(soft_ok) != len(cameras):
             raise ValueError(f"Expected one soft_ok mask per camera ({len(cameras)}), got {len(soft_ok)}")
-        self._views = tuple(zip(cameras, depths_m, masks, soft_ok, unknown))
-        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample, k, u) for c, d, m, k, u in self._views)
+        self.rois = tuple(RegionOfInterest.from_observation(c, d, m, params.subsample, k, u)
+                          for c, d, m, k, u in zip(cameras, depths_m, masks, soft_ok, unknown))
         self.params = params
-        self._coarse = self._judged = None
+        self._judged = None
         return self
-
-    def coarse_sigma(self, segments, radii, active_parts=None) -> np.ndarray:
-        """``(N,)`` sigma on the grid of ``params.coarse_subsample``, times ``(coarse / subsample)**2``."""
-        coarse, fine = self.params.coarse_subsample, self.params.subsample
-        if coarse == fine:
-            return self.sigma(segments, radii, active_parts)
-        if self._coarse is None:
-            self._coarse = tuple(RegionOfInterest.from_observation(c, d, m, coarse, k, u) for c, d, m, k, u in self._views)
-        return (coarse / fine) ** 2 * sum(sigma(roi, segments, radii, active_parts, self.params) for roi in self._coarse)
 
     def sigma(self, segments, radii, active_parts=None) -> np.ndarray:
         """``(N,)`` sigma summed over the cameras, for ``segments : (N, P, 2, 3)`` world metres."""

@@ -9,8 +9,7 @@ plain view (the paper notes such false "hidden" parts).
 
 The state machine keeps, for each part, the configuration it had when last visible (the memory
 M); a hidden part is tested again at that configuration; a part's hidden state is passed to its
-children; a hidden torso pauses the tracking (with ``track_hidden_torso``, our extension, only when
-no other part is seen either: otherwise the torso is searched with the parts that are seen).
+children; a hidden torso pauses the tracking.
 """
 
 from __future__ import annotations
@@ -42,13 +41,8 @@ class OcclusionParams:
     hidden_fraction: float = 0.5  # the paper: "more than the half of the n spheres"
     surface_offset: float = 0.8
     widen: float = 3.0  # diffusion factor for the DOFs of a part that is visible again
-    #: our extension (off = the paper, which pauses): a torso that reads hidden while some other
-    #: part is seen is tracked through the parts that are seen, not paused
-    track_hidden_torso: bool = False
 
     def __post_init__(self):
-        if not isinstance(self.track_hidden_torso, (bool, np.bool_)):
-            raise ValueError(f"Expected track_hidden_torso true or false, got {self.track_hidden_torso!r}")
         if not isinstance(self.spheres_per_part, int) or self.spheres_per_part < 1:
             raise ValueError(f"Expected spheres_per_part an integer >= 1, got {self.spheres_per_part!r}")
         if not 0.0 <= self.hidden_fraction < 1.0:
@@ -161,8 +155,6 @@ class PartVisibility:
         spheres = part_spheres(segments, shape.radii(), self.params.spheres_per_part)[0]
         seen = spheres_seen(spheres, grid, self.params.surface_offset, masks, label_id, unknown)
         visible = (~seen).sum(axis=1) <= self.params.hidden_fraction * self.params.spheres_per_part
-        if self.params.track_hidden_torso and not visible[0] and visible[1:].any():
-            visible[0] = True  # the root is placed by the parts that are seen (its own pixels score nothing behind furniture)
         for part in range(N_PARTS):  # kinematic order: parents come first
             if PART_PARENT[part] >= 0 and not visible[PART_PARENT[part]]:
                 visible[part] = False

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .body import (LEG_PARTS, LEGS, N_DOF, N_PARTS, PART_DOFS, PITCH, ROOT_Z, YAW, BodyShape,
+from .body import (LEGS, N_DOF, N_PARTS, PART_DOFS, PITCH, ROOT_Z, YAW, BodyShape,
                    forward_kinematics, neutral_pose, part_spheres)
 from .filters import ParticleFilter
 from .hypotheses import Likelihood
@@ -86,8 +86,8 @@ class PersonTracker:
         known = self.heading if self.heading is not None else facing
         yaw = known if known is not None else float(np.arctan2(towards[1], towards[0]))
         pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
-        self.filter = ParticleFilter(state_model(config.diffusion_scale), config.filter_settings())
-        spread = DIFFUSION * config.diffusion_scale * 2.0
+        self.filter = ParticleFilter(state_model(), config.filter_settings())
+        spread = DIFFUSION * 2.0
         spread[2] = 0.05
         spread[3] = 0.3 if known is not None else np.pi / 2  # unknown orientation: search it widely
         self.filter.init(pose, spread, rng)
@@ -99,7 +99,7 @@ class PersonTracker:
     def step(self, label: Label, grid, depth_m: dict, masks: dict, rng, soft_ok: dict | None = None,
              unknown: dict | None = None, blank: dict | None = None) -> PersonPose:
         """One frame of this person. ``soft_ok`` and ``unknown``: camera name -> (H, W) bool (see
-        :class:`~occlupose.hypotheses.RegionOfInterest`; None: everywhere and nowhere); ``blank``: the
+        :class:`~occlupose.raycast.RegionOfInterest`; None: everywhere and nowhere); ``blank``: the
         pixels with no reading, for OURS' occlusion test (see occlusion.spheres_seen: no measured
         surface stands in front of a part there; None: the paper's test)."""
         delta = np.zeros(3)
@@ -128,7 +128,7 @@ class PersonTracker:
                                                  None if unknown is None else [unknown[c.name] for c in grid.cameras])
             eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
             to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))
-            searched = self._searched_parts(state.visible)
+            searched = np.array(state.visible, dtype=bool)  # III-D: the filter estimates the visible parts
             log_weight = Scorer(likelihood, self.shape, searched, self.config.pose_prior, self.heading,
                                  self.config.heading_prior, to_cameras, self.config.facing_prior, self.config.floor_z_m,
                                  self.config.floor_prior)
@@ -159,7 +159,7 @@ class PersonTracker:
         reading, and more of them than on pixels that read the leg
         (:func:`~occlupose.occlusion.spheres_read`: dark trousers). Nothing hides such a leg, so the
         occlusion test calls it visible, but its pixels cost nothing wherever it is drawn (no reading
-        where a surface was read before, see :class:`~occlupose.hypotheses.RegionOfInterest`) or the
+        where a surface was read before, see :class:`~occlupose.raycast.RegionOfInterest`) or the
         same everywhere: the depth cannot place it. Such a leg is treated as a hidden one: not
         searched, and (``hidden_legs_on_floor``) standing on the floor under the pelvis."""
         params = self.config.occlusion
@@ -182,17 +182,6 @@ class PersonTracker:
         self.pose = self.pose.copy()
         self.pose[ROOT_Z] += lift[0]
         self.filter.translate((ROOT_Z,), lift)
-
-    def _searched_parts(self, visible: np.ndarray) -> np.ndarray:
-        """The parts the filter estimates: the visible ones (III-D), and, our option (``search_hidden_legs``,
-        off by default), hidden legs while the person walks ("walking") or always ("always"): a
-        stride is not a standing leg, and what the couch leaves of the legs, scored with the
-        occlusion-aware pixels, can place them better than the floor rule does."""
-        mode = self.config.hidden_legs_search
-        searched = np.asarray(visible, dtype=bool).copy()
-        if mode == "always" or (mode == "walking" and self.heading is not None):
-            searched[list(LEG_PARTS)] = True
-        return searched
 
     def _rest_hidden_legs(self, visible) -> None:
         """Our addition: a hidden leg is not estimated (III-D), and its last visible configuration

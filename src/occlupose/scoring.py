@@ -19,10 +19,11 @@ __all__ = ["DIFFUSION", "state_model", "moved_parts", "Scorer", "floor_penetrati
 DIFFUSION = np.array([0.03] * 3 + [0.06] * 3 + [0.12] * 3 + ([0.15] * 3 + [0.2]) * 2 + ([0.12] * 3 + [0.15]) * 2)
 
 
-def state_model(diffusion_scale: float = 1.0) -> StateModel:
+def state_model() -> StateModel:
+    """The motion model of the three methods: DIFFUSION, the partitions in kinematic order, the limits."""
     order = ("torso", "head", "left_arm", "right_arm", "left_leg", "right_leg")
     partitions = tuple((name, np.array(PARTITION_DOFS[name])) for name in order)
-    return StateModel(DIFFUSION * diffusion_scale, partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1], PERIODIC_DOFS)
+    return StateModel(DIFFUSION.copy(), partitions, DOF_LIMITS[:, 0], DOF_LIMITS[:, 1], PERIODIC_DOFS)
 
 
 def moved_parts(dofs) -> np.ndarray:
@@ -33,9 +34,6 @@ def moved_parts(dofs) -> np.ndarray:
         if PART_PARENT[p] >= 0 and moved[PART_PARENT[p]]:
             moved[p] = True
     return moved
-
-
-_TORSO_DOFS = set(PARTITION_DOFS["torso"])
 
 
 class Scorer:
@@ -61,9 +59,7 @@ class Scorer:
         segments = forward_kinematics(particles, self.shape).segments
         moved = moved_parts(dofs) & self.visible
         fixed = self.visible & ~moved
-        if set(np.asarray(dofs).tolist()) <= _TORSO_DOFS:  # the whole body moves as one: coarse pixels place it
-            fit = self.likelihood.coarse_sigma(segments, self.radii, self.visible)
-        elif not fixed.any() or not moved.any():
+        if not fixed.any() or not moved.any():  # the torso's partition moves every part
             fit = self.likelihood.sigma(segments, self.radii, self.visible)
         else:
             fit = self.likelihood.sigma_over(*self._bases_for(particles, segments, dofs, fixed), segments, self.radii, moved)

@@ -8,7 +8,6 @@ explains "moving" so a person who keeps still is not absorbed into the backgroun
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -35,8 +34,8 @@ class TrackerConfig:
 
     grid: GridConfig = field(default_factory=GridConfig)
     labelling: LabellingParams = field(default_factory=LabellingParams)
-    # occlusion_aware unset: on where the method handles occlusion (OURS), off for the baselines (likelihood_params)
-    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True, occlusion_aware=None))
+    # occlusion_aware: where the method handles occlusion, i.e. OURS; the baselines never (likelihood_params)
+    likelihood: LikelihoodParams = field(default_factory=lambda: LikelihoodParams(soft_silhouette=True, occlusion_aware=True))
     occlusion: OcclusionParams = field(default_factory=OcclusionParams)
     method: str = "ours"
     n_particles: int | None = None
@@ -55,8 +54,6 @@ class TrackerConfig:
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
     grow_body: bool = True  # a body built smaller than the label shows above its head grows to it (first seen seated, cut labels)
     hidden_legs_on_floor: bool = True  # hidden legs stand on the floor under the pelvis (False: the paper's last visible configuration)
-    search_hidden_legs: str | None = None  # estimate hidden legs anyway: "walking", "always" or "never" (None: the default, the paper)
-    diffusion_scale: float = 1.0  # factor on DIFFUSION, the motion model's per-DOF standard deviations (all methods)
     reid_window_s: float = 3.0  # a person whose label is lost keeps their ID (and body) this long for a new label near them (0: off)
     reid_gate_m: float = 1.0  # how far from where a lost person was heading a new label may form and still be taken for them
     find_still_people: bool = True  # look for people standing or seated still (static, person-shaped clusters) every second
@@ -66,7 +63,7 @@ class TrackerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_prior", "floor_z_m", "reid_window_s", "reid_gate_m", "diffusion_scale"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_prior", "floor_z_m", "reid_window_s", "reid_gate_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
@@ -74,20 +71,11 @@ class TrackerConfig:
             raise ValueError(f"Expected body_height_m between 1.0 and 2.3 metres or None, got {self.body_height_m!r}")
         if self.body_width_m is not None and not (isinstance(self.body_width_m, (int, float)) and 0.2 <= self.body_width_m <= 0.8):
             raise ValueError(f"Expected body_width_m (shoulder breadth) between 0.2 and 0.8 metres or None, got {self.body_width_m!r}")
-        if not self.diffusion_scale > 0:
-            raise ValueError(f"Expected diffusion_scale > 0 (a factor on the diffusion), got {self.diffusion_scale!r}")
         if self.survival is not None and (isinstance(self.survival, bool) or not isinstance(self.survival, (int, float))
                                           or not 0 < self.survival < 1):
             raise ValueError(f"Expected survival in (0, 1) (the annealing's ESS / N per layer) or None, got {self.survival!r}")
-        if self.search_hidden_legs not in (None, "walking", "always", "never"):
-            raise ValueError(f"Expected search_hidden_legs 'walking', 'always' or 'never', got {self.search_hidden_legs!r}")
         if self.method not in ("ours", "apf", "ps"):
             raise ValueError(f"Expected 'method' to be ours, apf or ps, got {self.method!r}")
-
-    @property
-    def hidden_legs_search(self) -> str:
-        """``search_hidden_legs`` with None resolved to its default, "never" (the paper's dropping)."""
-        return self.search_hidden_legs or "never"
 
     @property
     def handles_occlusion(self) -> bool:
@@ -95,12 +83,11 @@ class TrackerConfig:
 
     @property
     def likelihood_params(self) -> LikelihoodParams:
-        """The likelihood as the tracker uses it: an unset ``occlusion_aware`` resolved to
-        :attr:`handles_occlusion` (the occlusion-aware pixels are occlusion handling: OURS has
-        them, the paper's baselines APF and PS do not; docs/decisions.md)."""
-        if self.likelihood.occlusion_aware is not None:
-            return self.likelihood
-        return replace(self.likelihood, occlusion_aware=self.handles_occlusion)
+        """The likelihood as the tracker uses it: the occlusion-aware pixels only where the method
+        handles occlusion (:attr:`handles_occlusion`): they are occlusion handling, OURS has them
+        (``occlusion_aware = false``: the paper's function), the paper's baselines APF and PS do not
+        (``occlusion_handling = true`` gives a baseline both levels; docs/decisions.md)."""
+        return replace(self.likelihood, occlusion_aware=self.likelihood.occlusion_aware and self.handles_occlusion)
 
     def filter_settings(self):
         return make_filter(self.method, self.n_particles, self.n_layers, self.survival)
@@ -205,9 +192,8 @@ class Tracker:
 
     @property
     def _stride(self) -> int:
-        """The pixels the likelihoods sample: every gcd(subsample, coarse_subsample)."""
-        params = self.config.likelihood
-        return math.gcd(params.subsample, params.coarse_subsample)
+        """The pixels the likelihoods sample: every ``subsample``."""
+        return self.config.likelihood.subsample
 
     def _static_lookup(self, grid, depth_m: dict) -> dict | None:
         """Camera name -> ``(H, W)`` bool: pixels whose measured point lies in a STATIC grid cell (or

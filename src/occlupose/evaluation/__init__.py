@@ -64,14 +64,14 @@ def config_with(config: TrackerConfig, particles: int | None, layers: int | None
 
 def background_sections(paths, out_dir, progress: bool = True, chair=None) -> list[tuple[str, str]]:
     """Stage 1 against OpenCV's MOG2 and KNN (:mod:`.background`) on the sequences of ``paths`` that
-    have the simulator's person masks, plus the two behaviours on :func:`.background.chair_scenario`
+    have the simulator's person masks, plus the two behaviours on :func:`.behaviours.chair_scenario`
     (rendered once into ``out_dir/background/``; ``chair``: another such scenario). Writes ``background.md`` and ``background.csv`` in
     ``out_dir``; returns the report section ``[(title, markdown)]``."""
     import csv
 
     from ..sim.simulate import simulate
-    from .background import (background_behaviours, background_table_markdown, behaviour_table_markdown, chair_scenario,
-                             compare_background, moved_region)
+    from .background import background_table_markdown, compare_background
+    from .behaviours import background_behaviours, behaviour_table_markdown, chair_scenario, moved_region
 
     out = Path(out_dir)
     with_masks = [s for s in find_sequences(paths) if (s / "masks").is_dir()]

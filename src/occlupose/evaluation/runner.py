@@ -74,12 +74,11 @@ class EvalJob:
     def params(self) -> dict:
         """What the result depends on, as JSON-compatible values (compared on resume): the configuration
         as given, and ``resolved``, what its unset keys stood for when the job ran (the filter's
-        settings, whether hidden legs are searched), so a changed preset is a changed parameter."""
+        settings), so a changed preset is a changed parameter."""
         config = json.loads(json.dumps(dataclasses.asdict(self.config), default=str))
         return {"format": RESULT_FORMAT, "sequence": self.sequence, "fingerprint": sequence_fingerprint(self.sequence_dir),
                 "method": self.method, "run": self.run, "seed": self.seed, "config": config,
-                "resolved": _resolved(self.config.filter_settings(), self.config.handles_occlusion,
-                                      self.config.hidden_legs_search)}
+                "resolved": _resolved(self.config.filter_settings())}
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,16 +302,9 @@ def read_result(path) -> RunResult:
         raise EvaluationError(f"{path}: not a readable evaluation result ({exc})") from None
 
 
-def _resolved(settings, handles_occlusion: bool, legs: str) -> dict:
-    """What a job's unset keys stood for: its filter's settings, and (for a method that drops hidden
-    parts) whether hidden legs are searched."""
-    return {"filter": {"kind": type(settings).__name__, **dataclasses.asdict(settings)},
-            "search_hidden_legs": legs if handles_occlusion else None}
-
-
-def _handles_occlusion(config: dict, method) -> bool:
-    """:attr:`TrackerConfig.handles_occlusion` of a stored configuration (a dict)."""
-    return method == "ours" if config.get("occlusion_handling") is None else bool(config["occlusion_handling"])
+def _resolved(settings) -> dict:
+    """What a job's unset keys stood for: its filter's settings (the method's preset)."""
+    return {"filter": {"kind": type(settings).__name__, **dataclasses.asdict(settings)}}
 
 
 def _comparable(params: dict) -> dict:
@@ -320,11 +312,6 @@ def _comparable(params: dict) -> dict:
     stood for is compared in ``resolved``). A result stored by a version of occlupose whose
     parameters differ from this one's (a key added or gone, no ``resolved``) is recomputed."""
     config = {k: v for k, v in params.get("config", {}).items() if v is not None}
-    likelihood = config.get("likelihood")
-    if isinstance(likelihood, dict) and likelihood.get("occlusion_aware", False) is None:
-        # unset: what it stands for (TrackerConfig.likelihood_params), so a result stored with the
-        # value written out matches; results stored before it could be unset hold it written out
-        config["likelihood"] = {**likelihood, "occlusion_aware": _handles_occlusion(config, params.get("method"))}
     return {**params, "config": config, "resolved": params.get("resolved")}
 
 
