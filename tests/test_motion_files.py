@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
 
-from occlupose.sim.motion_files import (
-    KINECT_JOINTS, KINECT_LIMBS, SourceMotion, read_asf_amc, read_asf_amc_joints, read_bvh, read_bvh_joints,
-    read_utkinect, repair_bones, repair_glitches, segment_sit_stand,
+from occlupose.sim.motion_asf_amc import read_asf_amc, read_asf_amc_joints
+from occlupose.sim.motion_bvh import read_bvh, read_bvh_joints
+from occlupose.sim.motion_files import SourceMotion
+from occlupose.sim.motion_utkinect import (
+    KINECT_JOINTS, KINECT_LIMBS, read_utkinect, repair_bones, repair_glitches, segment_sit_stand,
 )
 from occlupose.sim.retarget import BONES, bone_length_report, bone_lengths_of, leg_length_m, lowest_foot_point_z, retarget
 from occlupose.sim.skeleton import PARENT, SIM_INDEX, SIM_JOINTS, BodyDimensions, facing_of, pelvis_of

@@ -5,22 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from occlupose.sim.gait import jog, turn, walk
+from occlupose.sim.kinematics import TOE_HEIGHT_M
 from occlupose.sim.procedural import (
     PROCEDURAL_MOTIONS,
     SEAT_FRONT_X_M,
     SEAT_TO_HIP_M,
-    TOE_HEIGHT_M,
     bend,
     idle,
-    jog,
     make_procedural,
     reach,
     seated_ankle_x_m,
     sit_down,
     sit_still,
     stand_up,
-    turn,
-    walk,
 )
 from occlupose.sim.skeleton import PARENT, SIM_INDEX, BodyDimensions, Motion, facing_of, pelvis_of
 

@@ -10,6 +10,8 @@ from occlupose.sim.body import body_primitives
 from occlupose.sim.render import Primitives, render
 from occlupose.sim.skeleton import SIM_INDEX, BodyDimensions
 
+from naive import render_every_pixel
+
 SMALL = Intrinsics(70.0, 70.0, 39.5, 29.5, 80, 60)
 
 
@@ -105,19 +107,6 @@ def test_a_fronto_parallel_wall_has_its_exact_depth():
     assert (out.object_id == 0).all()
 
 
-def _render_every_pixel(camera, prims):
-    """The naive twin of the culling: every primitive tested at every pixel."""
-    from occlupose.sim.render import RenderResult, _render_kernel
-
-    h, w = camera.shape
-    depth, ids, normals = np.empty((h, w), np.float32), np.empty((h, w), np.int32), np.empty((h, w, 3), np.float32)
-    full = lambda n: np.tile(np.array([[0, w - 1, 0, h - 1]], dtype=np.int64), (n, 1))
-    _render_kernel(camera.ray_map, np.asarray(camera.T_world_camera), prims.room, prims.boxes, prims.box_ids, full(len(prims.boxes)),
-                   prims.capsules, prims.capsule_ids, full(len(prims.capsules)), prims.ellipsoids, prims.ellipsoid_ids,
-                   full(len(prims.ellipsoids)), depth, ids, normals)
-    return RenderResult(depth, ids, normals)
-
-
 def _random_primitives(rng, n=12):
     """Boxes, capsules and ellipsoids anywhere around a camera at the origin area: in front, behind,
     crossing the camera plane, close and far."""
@@ -143,7 +132,7 @@ def test_culling_drops_no_pixel_that_a_primitive_hits(distortion):
         k = Intrinsics(60.0 if trial % 2 else 140.0, 60.0 if trial % 2 else 140.0, 59.5, 44.5, 120, 90, distortion)
         camera = Camera.look_at("cam", k, eye=rng.uniform(0.5, 3.5, 3), target=rng.uniform(0.5, 3.5, 3))
         prims = _random_primitives(rng)
-        fast, slow = render(camera, prims), _render_every_pixel(camera, prims)
+        fast, slow = render(camera, prims), render_every_pixel(camera, prims)
         np.testing.assert_array_equal(fast.object_id, slow.object_id)
         np.testing.assert_array_equal(fast.depth_m, slow.depth_m)
         np.testing.assert_array_equal(fast.normal_camera, slow.normal_camera)

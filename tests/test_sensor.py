@@ -14,8 +14,12 @@ from scipy.special import ndtr, ndtri
 
 from occlupose.camera import Intrinsics
 from occlupose.sim import scenario, sensor, simulate
-from occlupose.sim.sensor import (KINECT_V1, KINECT_V2, REALSENSE_D435, SENSOR_PRESETS, DisparityQuantisation, Dropout,
-                                  EdgeEffects, ProjectorShadow, SensorModel, apply_sensor, incidence_angle_rad)
+from occlupose.sim.sensor import apply_sensor, incidence_angle_rad
+from occlupose.sim.sensor_models import (KINECT_V1, KINECT_V2, REALSENSE_D435, SENSOR_PRESETS, DisparityQuantisation, Dropout,
+                                         EdgeEffects, LateralNoise, ProjectorShadow, SensorModel)
+
+from naive import (naive_apply_sensor, naive_deviates, naive_edges, naive_lateral, naive_measure, naive_shadow,
+                   naive_theta_from_depth, naive_theta_from_normals, rays)
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SKELTRACK = DATA / "depth" / "skeltrack_kinect_person_frames"
@@ -24,12 +28,6 @@ SMALL_K = Intrinsics(60.0, 62.0, 31.5, 19.5, 64, 40)
 
 # ----------------------------------------------------------------------------------------------
 # Scenes
-
-
-def rays(k: Intrinsics) -> np.ndarray:
-    """(H, W, 3) camera rays (x/z, y/z, 1) of the pixel centres."""
-    v, u = np.mgrid[0 : k.height, 0 : k.width].astype(np.float64)
-    return np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
 
 
 def plane(k: Intrinsics, distance_m: float, tilt_rad: float = 0.0):
@@ -75,134 +73,6 @@ def level_spacing_mm(values_mm: np.ndarray, centre_mm: float, half_window_mm: fl
     levels = np.unique(values_mm[np.abs(values_mm - centre_mm) <= half_window_mm])
     assert levels.size >= 5, f"too few depth levels near {centre_mm} mm: {levels}"
     return float((levels[-1] - levels[0]) / (levels.size - 1))
-
-
-# ----------------------------------------------------------------------------------------------
-# Naive twins of the kernels (slow, obvious NumPy or Python)
-
-
-def naive_deviates(raw: np.ndarray) -> np.ndarray:
-    """Three 21-bit uniforms per 64-bit word; the first four become normals by inverse-CDF table."""
-    fields = [(raw[j // 3] >> np.uint64(21 * (j % 3))) & np.uint64(2**21 - 1) for j in range(6)]
-    uniforms = [(f.astype(np.float64) + 0.5) / 2**21 for f in fields]
-    points = (np.arange(2**14) + 0.5) / 2**14
-    normals = [np.interp(u, points, ndtri(points)) for u in uniforms[:4]]
-    return np.stack(normals + uniforms[4:])
-
-
-def naive_theta_from_depth(depth: np.ndarray, k: Intrinsics, jump_fraction: float) -> np.ndarray:
-    d = depth.astype(np.float64)
-    r = rays(k)
-    points = r * d[..., None]
-    tangents = []
-    for axis, default in ((1, np.array([1.0 / k.fx, 0, 0])), (0, np.array([0, 1.0 / k.fy, 0]))):
-        fwd, bwd = np.zeros_like(d), np.zeros_like(d)
-        p_fwd, p_bwd = np.zeros_like(points), np.zeros_like(points)
-        ahead, behind = [slice(None)] * 2, [slice(None)] * 2
-        ahead[axis], behind[axis] = slice(1, None), slice(None, -1)
-        fwd[tuple(behind)], p_fwd[tuple(behind)] = d[tuple(ahead)], points[tuple(ahead)]
-        bwd[tuple(ahead)], p_bwd[tuple(ahead)] = d[tuple(behind)], points[tuple(behind)]
-        jump_f, jump_b = np.abs(fwd - d), np.abs(bwd - d)
-        ok_f = (fwd > 0) & (jump_f <= jump_fraction * np.minimum(fwd, d))
-        ok_b = (bwd > 0) & (jump_b <= jump_fraction * np.minimum(bwd, d))
-        use_f = ok_f & (~ok_b | (jump_f <= jump_b))
-        use_b = ok_b & ~use_f
-        t = d[..., None] * default
-        t[use_f] = (p_fwd - points)[use_f]
-        t[use_b] = (points - p_bwd)[use_b]
-        tangents.append(t)
-    n = np.cross(tangents[0], tangents[1])
-    return naive_theta_from_normals(depth, n, k)
-
-
-def naive_theta_from_normals(depth: np.ndarray, normals: np.ndarray, k: Intrinsics) -> np.ndarray:
-    r = rays(k)
-    norms = np.linalg.norm(normals, axis=-1) * np.linalg.norm(r, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = np.where(norms > 0, np.abs(np.sum(normals * r, axis=-1)) / norms, 1.0)
-    theta = np.arccos(np.clip(c, 0.0, 1.0))
-    return np.where(depth > 0, theta, 0.0)
-
-
-def naive_lateral(depth, theta, n_u, n_v, model: SensorModel):
-    h, w = depth.shape
-    sigma = model.lateral_sigma_px(theta)
-    v, u = np.mgrid[0:h, 0:w]
-    su = np.clip(np.floor(u + sigma * n_u.astype(np.float64) + 0.5), 0, w - 1).astype(int)
-    sv = np.clip(np.floor(v + sigma * n_v.astype(np.float64) + 0.5), 0, h - 1).astype(int)
-    return depth[sv, su], theta[sv, su]
-
-
-def naive_edges(depth: np.ndarray, radius: int, jump_fraction: float):
-    h, w = depth.shape
-    edge, partner = np.zeros((h, w), dtype=bool), np.zeros((h, w))
-    for v in range(h):
-        for u in range(w):
-            z = float(depth[v, u])
-            if z <= 0:
-                continue
-            window = depth[max(v - radius, 0) : v + radius + 1, max(u - radius, 0) : u + radius + 1].astype(np.float64).ravel()
-            jumps = np.abs(window - z)
-            jumping = (window > 0) & (jumps > jump_fraction * np.minimum(window, z))
-            edge[v, u] = (window <= 0).any() or jumping.any()
-            if jumping.any():
-                partner[v, u] = window[jumping][np.argmax(jumps[jumping])]
-    return edge, partner
-
-
-def naive_shadow(depth: np.ndarray, f_baseline: float, tolerance_m: float, supersample: int) -> np.ndarray:
-    """Brute force: is the projector cell at my centre covered by a nearer pixel's one-pixel footprint?"""
-    shadow = np.zeros(depth.shape, dtype=bool)
-    s = supersample
-    for v in range(depth.shape[0]):
-        z = depth[v].astype(np.float64)
-        u = np.arange(z.size)[z > 0]
-        z = z[z > 0]
-        up = u - f_baseline / z
-        centre_cell = np.floor(up * s + 0.5)
-        first, last = np.ceil((up - 0.5) * s), np.ceil((up + 0.5) * s) - 1
-        covered = (first[None, :] <= centre_cell[:, None]) & (centre_cell[:, None] <= last[None, :])
-        nearer = z[None, :] < z[:, None] - tolerance_m
-        shadow[v, u] = (covered & nearer).any(axis=1)
-    return shadow
-
-
-def naive_measure(depth, theta, edge, partner, shadow, n_z, n_d, u_edge, u_drop, model: SensorModel):
-    z = depth.astype(np.float64)
-    drop_p, fly_p = model.edges.dropout_prob, model.edges.flying_prob
-    dropped = edge & (u_edge < drop_p)
-    flying = edge & ~dropped & (partner > 0) & (u_edge < drop_p + fly_p)
-    if fly_p > 0:
-        z = np.where(flying, z + (u_edge - drop_p) / fly_p * (partner - z), z)
-    z[dropped] = 0.0
-    valid = z > 0
-    z = np.where(valid, z + model.axial_sigma_m(np.where(valid, z, 1.0), theta) * n_z, 0.0)
-    if model.disparity is not None:
-        q = model.disparity
-        with np.errstate(divide="ignore"):
-            d = np.floor(q.offset - q.scale_m / z + q.sigma_d * n_d + 0.5)
-            z = np.where((z > 0) & (q.offset - d > 0), q.scale_m / (q.offset - d), 0.0)
-    z = np.maximum(z, 0.0)
-    if model.storage_step_m > 0:
-        z = np.floor(z / model.storage_step_m + 0.5) * model.storage_step_m
-    lost = shadow | (u_drop < model.dropout.probability(theta)) | (z < model.near_m) | (z > model.far_m)
-    return np.where(lost, 0.0, z)
-
-
-def naive_apply_sensor(depth, model: SensorModel, rng, normals=None):
-    k = model.intrinsics
-    raw = rng.bit_generator.random_raw(2 * depth.size).reshape((2,) + depth.shape)
-    n_u, n_v, n_z, n_d, u_edge, u_drop = naive_deviates(raw)
-    if normals is None:
-        theta = naive_theta_from_depth(depth, k, model.edges.jump_fraction)
-    else:
-        theta = naive_theta_from_normals(depth, normals, k)
-    depth_j, theta_j = naive_lateral(depth, theta.astype(np.float32), n_u, n_v, model)
-    edge, partner = naive_edges(depth_j, model.edges.radius_px, model.edges.jump_fraction)
-    shadow = np.zeros(depth.shape, dtype=bool)
-    if model.shadow is not None:
-        shadow = naive_shadow(depth_j, k.fx * model.shadow.baseline_m, model.shadow.tolerance_m, model.shadow.supersample)
-    return naive_measure(depth_j, theta_j, edge, partner, shadow, n_z, n_d, u_edge, u_drop, model)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -259,7 +129,7 @@ def test_lateral_edge_shadow_and_measure_kernels_match_naive(seed):
     u_edge, u_drop = rng.random((2,) + depth.shape).astype(np.float32)
     depth_j, theta_j = np.empty_like(depth), np.empty_like(theta)
     sensor._lateral_kernel(depth, theta, n_u, n_v, 1.5, 0.2, model.max_incidence_rad, depth_j, theta_j)
-    naive_model = dataclasses.replace(model, lateral=sensor.LateralNoise(1.5, 0.2))
+    naive_model = dataclasses.replace(model, lateral=LateralNoise(1.5, 0.2))
     expected_depth, expected_theta = naive_lateral(depth, theta, n_u, n_v, naive_model)
     np.testing.assert_array_equal(depth_j, expected_depth)
     np.testing.assert_array_equal(theta_j, expected_theta)

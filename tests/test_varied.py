@@ -17,8 +17,9 @@ from occlupose.sim.furniture import DEFAULT_SIZES, preset_boxes
 from occlupose.sim.scenario import ScenarioError, load_scenario, parse_scenario
 from occlupose.sim.simulate import Simulation, simulate
 from occlupose.sim.suite import default_motion_dir
-from occlupose.sim.varied import (TAGS, VariedDistribution, check_scene, draw_scene, draw_situation, measure_tags,
+from occlupose.sim.varied import (TAGS, check_scene, draw_scene, draw_situation, measure_tags,
                                   scenario_toml, tracks as _tracks, varied_scenes)
+from occlupose.sim.varied_rooms import VariedDistribution
 
 MOTION_DIR = default_motion_dir()
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "varied.md"

@@ -38,7 +38,7 @@ from .joints import JOINT_NAMES
 
 __all__ = ["N_DOF", "DOF_NAMES", "DOF_INDEX", "DOF_LIMITS", "PERIODIC_DOFS", "N_PARTS", "PART_NAMES", "PART_PARENT",
            "PART_DOFS", "PARTITION_DOFS", "PARTITION_PARTS", "DEFAULT_SPHERES_PER_PART", "SHOULDER_BREADTH_FRACTION",
-           "WIDTH_SCALE_RANGE", "ROOT_Z", "YAW", "PITCH", "LIMB_DOFS", "HEAD_PART", "LEG_PARTS", "LEGS", "Cone", "BodyShape", "BodyPose",
+           "WIDTH_SCALE_RANGE", "ROOT_Z", "ROOT_XYZ", "YAW", "PITCH", "TORSO_PART", "LIMB_DOFS", "HEAD_PART", "LEG_PARTS", "LEGS", "Cone", "BodyShape", "BodyPose",
            "clip_to_limits", "neutral_pose", "forward_kinematics", "part_spheres"]
 
 _D = math.pi / 180.0
@@ -76,10 +76,12 @@ PARTITION_PARTS: dict[str, tuple[int, ...]] = {"torso": (0,), "head": (1,), "lef
                                                "left_leg": (6, 7), "right_leg": (8, 9)}
 PARTITION_DOFS: dict[str, tuple[int, ...]] = {name: tuple(d for p in parts for d in PART_DOFS[p])
                                               for name, parts in PARTITION_PARTS.items()}
-#: Named DOFs and parts (instead of numbers in the code): the root's height, the torso's yaw and pitch,
+#: Named DOFs and parts (instead of numbers in the code): the root's height and position, the torso's yaw and pitch,
 #: the limbs' angles (head, shoulders, elbows, hips, knees: relative to the parent part), the head,
 #: the thighs and shins, and each leg as (thigh, shin).
 ROOT_Z, YAW, PITCH = DOF_INDEX["root_z"], DOF_INDEX["torso_yaw"], DOF_INDEX["torso_pitch"]
+ROOT_XYZ: tuple[int, int, int] = (DOF_INDEX["root_x"], DOF_INDEX["root_y"], ROOT_Z)
+TORSO_PART = PART_NAMES.index("torso")
 LIMB_DOFS = np.arange(DOF_INDEX["torso_roll"] + 1, N_DOF)
 HEAD_PART = PART_NAMES.index("head")
 LEG_PARTS: tuple[int, ...] = tuple(PART_NAMES.index(name) for name in ("left_thigh", "left_shin", "right_thigh", "right_shin"))

@@ -172,9 +172,10 @@ def _cmd_simulate(args) -> int:
 
 def _simulate_varied(args) -> int:
     """`simulate --suite varied OUT --count N --seed S [--quick] [--sensors a,b]`: one line per bad flag."""
-    from .sim.sensor import SENSOR_PRESETS
+    from .sim.sensor_models import SENSOR_PRESETS
     from .sim.suite import default_motion_dir
-    from .sim.varied import VariedDistribution, render_varied
+    from .sim.varied import render_varied
+    from .sim.varied_rooms import VariedDistribution
 
     def bad(message):
         print(f"occlupose: {message}", file=sys.stderr)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .body import (LEGS, N_DOF, N_PARTS, PART_DOFS, PITCH, ROOT_Z, YAW, BodyShape,
+from .body import (LEGS, ROOT_XYZ, TORSO_PART, N_DOF, N_PARTS, PART_DOFS, PITCH, ROOT_Z, YAW, BodyShape,
                    forward_kinematics, neutral_pose, part_spheres)
 from .filters import ParticleFilter
 from .hypotheses import Likelihood
@@ -80,7 +80,7 @@ class PersonTracker:
         seen = label.centre_m if surface is None else surface
         towards = eye[:2] - seen[:2]
         towards /= max(np.linalg.norm(towards), 1e-9)
-        root_xy = seen[:2] - self.shape.radii()[0, 0] * towards
+        root_xy = seen[:2] - self.shape.radii()[TORSO_PART, 0] * towards
         # facing: where the label walks to (people walk forwards), else where it faced before it was
         # paused (III-D's memory: a person bending behind a table has not turned round), else the cameras
         known = self.heading if self.heading is not None else facing
@@ -88,8 +88,8 @@ class PersonTracker:
         pose = neutral_pose((root_xy[0], root_xy[1], config.floor_z_m + self.shape.standing_pelvis_height_m), yaw)
         self.filter = ParticleFilter(state_model(), config.filter_settings())
         spread = DIFFUSION * 2.0
-        spread[2] = 0.05
-        spread[3] = 0.3 if known is not None else np.pi / 2  # unknown orientation: search it widely
+        spread[ROOT_Z] = 0.05
+        spread[YAW] = 0.3 if known is not None else np.pi / 2  # unknown orientation: search it widely
         self.filter.init(pose, spread, rng)
         self.pose, self.centre = pose, label.centre_m.copy()
         self.visibility = PartVisibility(config.occlusion)
@@ -106,14 +106,14 @@ class PersonTracker:
         delta[:2] = label.centre_m[:2] - self.centre[:2]  # III-D: move the estimate to the label's new centre
         self.centre = label.centre_m.copy()
         self.pose = self.pose.copy()
-        self.pose[:3] += delta
-        self.filter.translate((0, 1, 2), delta)
+        self.pose[list(ROOT_XYZ)] += delta
+        self.filter.translate(ROOT_XYZ, delta)
         if not self.config.handles_occlusion:  # the baselines estimate every part, seen or not
             state = VisibilityState(np.ones(N_PARTS, dtype=bool), np.zeros(N_PARTS, dtype=bool), False)
         else:
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, blank)
         # our addition (lifecycle.recovery): paused too long, or astray (the body left its label), start again
-        if self.recovery.lost(state.paused, astray(self.pose, float(self.shape.radii()[0, 0]), label)):
+        if self.recovery.lost(state.paused, astray(self.pose, float(self.shape.radii()[TORSO_PART, 0]), label)):
             self._start(label, rng, surface_point(grid.cameras, depth_m, masks, label.id), facing=float(self.pose[YAW]))
             state = self.visibility.update(self.pose, self.shape, grid, masks, label.id, blank)
         unread = np.zeros(N_PARTS, dtype=bool)

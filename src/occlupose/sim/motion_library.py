@@ -13,7 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .motion_files import SourceMotion, read_asf_amc, read_bvh, read_utkinect, segment_sit_stand
+from .motion_asf_amc import read_asf_amc
+from .motion_bvh import read_bvh
+from .motion_files import SourceMotion
+from .motion_utkinect import read_utkinect, segment_sit_stand
 from .retarget import retarget
 from .skeleton import BodyDimensions, Motion
 

@@ -16,7 +16,7 @@ import numpy as np
 from .._validate import read_toml
 from ..errors import OcclusionPoseError
 from .furniture import DEFAULT_SIZES, Furniture, Move
-from .sensor import SENSOR_PRESETS
+from .sensor_models import SENSOR_PRESETS
 
 __all__ = ["ScenarioError", "CameraSpec", "Segment", "Person", "Scenario", "load_scenario", "parse_scenario"]
 

@@ -45,7 +45,7 @@ CLOTHING_DROPOUT = 0.9
 
 
 def _sensor_models():
-    from .sensor import SENSOR_PRESETS
+    from .sensor_models import SENSOR_PRESETS
 
     return SENSOR_PRESETS
 
