@@ -491,6 +491,28 @@ def _still_scene(with_person: bool, with_cupboard: bool, stand: bool = False):
     return Simulation(scenario), GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
 
 
+def test_a_person_standing_still_behind_a_counter_from_the_first_frame_is_found():
+    """Issue 19: the search for still people took only clusters that reach the floor. A person standing
+    still a step behind a kitchen counter (legs hidden: their cluster stops at the counter's top) is
+    found within 3 s: what is under a cluster may be hidden from the cameras; and the never-seen space
+    behind the counter and the person is no longer static cells that join them into one cluster."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+
+    scene = {"name": "still", "duration_s": 4.0, "fps": 10.0, "seed": 3, "room": {"size_m": [6.0, 5.0, 2.8]},
+             "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}],
+             "furniture": [{"type": "counter", "name": "counter", "position_m": [3.6, 2.55], "size_m": [1.6, 0.6, 0.95]}],
+             "people": [{"id": 1, "height_m": 1.75, "segments": [
+                 {"motion": "idle", "start_s": 0.0, "position_m": [3.6, 3.2], "yaw_deg": -90.0, "params": {"duration_s": 4.0}}]}]}
+    scenario = parse_scenario(scene, "still")
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+    found = [[p.joints_m[0] for p in tracker.step(sim.render_frame(f).depth_m, f).people] for f in range(40)]
+    assert any(found[:30]) and all(found[30:]), [len(f) for f in found]  # found within 3 s, kept
+    assert all(len(f) == 1 and abs(f[0][0] - 3.6) < 0.3 for f in found[30:])  # the person, nothing else
+
+
 def test_a_person_standing_still_from_the_first_frame_is_found_and_a_cupboard_is_not():
     """The paper finds people by motion only. A person standing still from the first frame is found
     by the search for still people (a static, person-shaped cluster woken to MOVING) within 3 s and

@@ -342,6 +342,14 @@ class OccupancyGrid:
         return view
 
     @property
+    def seen(self) -> np.ndarray:
+        """``(nx, ny, nz)`` bool: the cells some camera has seen (VISIBLE) at least once; the others keep
+        their initial distribution (and its MAP state)."""
+        view = self._seen.view(np.bool_)
+        view.setflags(write=False)
+        return view
+
+    @property
     def visibility(self) -> np.ndarray:
         """``(nx, ny, nz)`` uint8: VISIBLE if any camera sees the cell, else HIDDEN if any camera's
         measured surface is in front of it, else UNKNOWN (outside every image or no reading)."""

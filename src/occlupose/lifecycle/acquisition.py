@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..grid import STATIC
+from ..grid import STATIC, VISIBLE
 from ..labelling import Label, LabelFrame
 from .sizing import MAX_HEIGHT_M
 
@@ -93,6 +93,18 @@ def label_cells(labels: LabelFrame, label_id: int, box) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ people still from the start
+def _hidden_below(mine: np.ndarray, where: tuple, visible: np.ndarray) -> bool:
+    """Whether the space under a cluster (``mine``, bool, in the box ``where`` of ``visible``, the
+    grid's VISIBLE cells from the lowest layer searched up) is mostly out of the cameras' sight: a
+    person whose legs a counter, a bed or a couch hides shows a cluster that stops above the floor,
+    and the cells of their legs are hidden behind that furniture; a cluster over space the cameras
+    see (a lamp, a coat on a hook) does not stand there. The columns of the cluster's footprint,
+    from the lowest layer to the layer under the cluster: at most half of those cells are VISIBLE."""
+    footprint = mine.any(axis=2)
+    below = visible[where[0], where[1], :where[2].start][footprint]
+    return below.size > 0 and np.count_nonzero(below) <= 0.5 * below.size
+
+
 def has_head(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray) -> bool:
     """Whether a cluster of cells ``(n, 3)`` (indices from the corner ``lo``, metres) has a head: its
     top STILL_HEAD_M is at most STILL_HEAD_RATIO as wide as its widest layer. Widths are measured
@@ -137,8 +149,10 @@ class StillPeople:
 
     def wake(self, grid, labels: LabelFrame, people: dict, timestamp_s: float) -> int:
         """The static cells above the floor, away from every label, in connected clusters (26
-        neighbours); a cluster shaped like a person standing or seated (see the STILL_* constants:
-        it reaches the floor, its top is at a person's height, it is no wider than a person with
+        neighbours), of cells some camera has seen (the space behind a still person, never seen, would
+        join them to the wall behind); a cluster shaped like a person standing or seated (see the STILL_* constants: it
+        reaches the floor, or what is under it is hidden from the cameras (legs behind furniture,
+        :func:`_hidden_below`), its top is at a person's height, it is no wider than a person with
         arms out, it has a head) is woken (its cells turn MOVING) so that stage 2 labels it and a
         body is built on it (a small label of a few moving cells on the person, a hand, joins it);
         the body must then explain it (:meth:`judge`). ``people``: label ID -> person. Returns the
@@ -151,7 +165,10 @@ class StillPeople:
         k_hi = min(box.shape[2], int(np.floor((self.floor_z_m + MAX_HEIGHT_M + 0.3 - origin[2]) / res)))
         if k_hi <= k_lo:
             return 0
-        static = np.asarray(grid.state)[:, :, k_lo:k_hi] == STATIC
+        # cells no camera has ever seen keep their prior, STATIC by the MAP's tie: not evidence of anything,
+        # and the space hidden behind a person standing still would join them to the wall behind
+        static = (np.asarray(grid.state)[:, :, k_lo:k_hi] == STATIC) & np.asarray(grid.seen)[:, :, k_lo:k_hi]
+        visible = np.asarray(grid.visibility)[:, :, k_lo:k_hi] == VISIBLE
         for label in labels.labels:  # a person's label, or one big enough to become one: theirs
             if label.id not in people and label.n_cells < self.min_person_cells:
                 continue  # a small label (a still person's hand moving) joins the woken cluster
@@ -170,9 +187,11 @@ class StillPeople:
             lo = origin + np.array([where[0].start, where[1].start, where[2].start + k_lo]) * res
             hi = origin + np.array([where[0].stop, where[1].stop, where[2].stop + k_lo]) * res
             bottom, top, sides = lo[2] - self.floor_z_m, hi[2] - self.floor_z_m, hi[:2] - lo[:2]
-            if bottom > STILL_BOTTOM_M or not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
+            if not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
                 continue
             mine = components[where] == index
+            if bottom > STILL_BOTTOM_M and not _hidden_below(mine, where, visible):
+                continue  # it floats over space the cameras see: not standing or seated there
             if not has_head(np.argwhere(mine), lo, res, eye):
                 continue
             centre = 0.5 * (lo[:2] + hi[:2])
