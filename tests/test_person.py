@@ -132,3 +132,48 @@ def test_legs_the_sensor_cannot_read_stand_on_the_floor():
     assert unread > 0.5, f"the legs were taken for unread in {unread:.0%} of the still frames"
     assert ours < 0.2, f"legs on the floor: median knee and ankle error {100 * ours:.1f} cm"
     assert control > 1.5 * ours, f"control {100 * control:.1f} cm against ours {100 * ours:.1f} cm"
+
+
+def _behind_table_scenario():
+    """A dark top behind a table, the wall behind out of the sensor's reach (the room open on that
+    side): a person of 1.55 m walks behind the table and stands there."""
+    base = {"name": "dark_top_behind_table", "duration_s": 7.0, "fps": FPS, "seed": SEED,
+            "room": {"size_m": [6.0, 5.0, 2.8], "open_sides": ["y+"]},
+            "furniture": [{"type": "table", "name": "table", "position_m": [3.0, 2.55], "yaw_deg": 0.0, "size_m": [1.6, 0.8, 0.76]}],
+            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
+    draft = parse_scenario(base, base["name"])
+    person = Choreography(draft, BodyDimensions(1.55, 1.0), np.random.default_rng([SEED, 2]), (1.0, 3.3), 0.0)
+    person.walk((3.0, 3.3), speed=0.8).idle(4.5)
+    return parse_scenario({**base, "people": [{"id": 1, "dark_clothing": "top", "segments": person.segments}]}, base["name"])
+
+
+def test_a_body_does_not_sink_behind_the_table_under_its_own_head():
+    """A dark top reads nothing and, with no wall read behind it, each torso pixel drawn there costs the
+    mismatch; behind the table a drawn torso costs nothing (the occlusion-aware pixels). Without the
+    crown prior the body crouches behind the table, its head under the person's measured one; with
+    it the body's top stays at the highest point the label measures above it. The control (the
+    prior off) must sink, so the test can fail."""
+    from occlupose.joints import JOINT_INDEX
+
+    scenario = _behind_table_scenario()
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    frames = [sim.render_frame(frame).depth_m for frame in range(scenario.n_frames)]
+    head, standing = JOINT_INDEX["head"], range(int(3.0 * FPS), scenario.n_frames)  # behind the table from 2.5 s
+    sunk = {}
+    for prior in (50.0, 0.0):
+        tracker = Tracker(sim.cameras, box, TrackerConfig(method="ours", crown_prior=prior, **FAST), seed=0, fps=FPS)
+        drops = []
+        for frame, depth_m in enumerate(frames):
+            estimate = tracker.step(depth_m, frame, frame / FPS)
+            live = [p for p in estimate.people if not p.paused]
+            if frame in standing:
+                assert live, f"crown_prior {prior}: nobody tracked at frame {frame}"
+                drops.append(sim.positions[frame, 0, head, 2] - live[0].joints_m[head, 2])
+        sunk[prior] = float(np.max(drops))
+    # measured when written: the head at most 12.5 cm under the true one with the prior (which allows
+    # CROWN_MARGIN_M, 10 cm), 25.2 cm without it
+    assert sunk[50.0] < 0.15, f"with the crown prior the head sank {100 * sunk[50.0]:.1f} cm under the person's"
+    assert sunk[0.0] > 0.18, f"the control sank only {100 * sunk[0.0]:.1f} cm: the test cannot fail"
+
+

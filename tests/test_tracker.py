@@ -18,8 +18,8 @@ from occlupose.body import LIMB_DOFS
 from occlupose.lifecycle import acquisition, recovery
 from occlupose.lifecycle.acquisition import velocity, walking_heading
 from occlupose.lifecycle.sizing import GROW_FRAMES, BodySize, initial_body
-from occlupose.person import PersonTracker, floor_leg_angles
-from occlupose.scoring import Scorer, active_dofs, floor_penetration, state_model
+from occlupose.person import PersonTracker, floor_leg_angles, label_crown
+from occlupose.scoring import CROWN_MARGIN_M, Scorer, active_dofs, crown_shortfall, floor_penetration, state_model
 from occlupose.tracker import Tracker, TrackerConfig
 
 CAM = Camera.look_at("cam", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7))
@@ -149,6 +149,34 @@ def test_floor_penetration_counts_what_is_under_the_floor():
     expected = np.sum(np.maximum(-lowest, 0.0) ** 2) / 0.01
     assert floor_penetration(sunk, radii)[0] == pytest.approx(expected) and expected > 5
     assert floor_penetration(sunk, radii, floor_z=-0.5)[0] == 0.0
+
+
+def test_crown_shortfall_counts_how_far_the_body_stays_under_the_crown():
+    shape = BodyShape()
+    radii = shape.radii()
+    standing = forward_kinematics(neutral_pose((0.0, 0.0, shape.standing_pelvis_height_m), 0.0)[None], shape).segments
+    top = np.max(np.maximum(standing[0, :, 0, 2] + radii[:, 0], standing[0, :, 1, 2] + radii[:, 1]))
+    assert top == pytest.approx(shape.standing_height_m, abs=0.03)  # the head's cap is the crown
+    assert crown_shortfall(standing, radii, top - 0.3)[0] == 0.0  # one-sided: a body above the crown costs nothing here
+    assert crown_shortfall(standing, radii, top + CROWN_MARGIN_M)[0] == 0.0  # within the margin: nothing
+    assert crown_shortfall(standing, radii, top + CROWN_MARGIN_M + 0.2)[0] == pytest.approx(4.0)  # 20 cm more: (0.2 / 0.1)^2
+    sunk = standing - np.array([0.0, 0.0, 0.4])
+    assert crown_shortfall(np.concatenate([standing, sunk]), radii, top).tolist() == pytest.approx([0.0, 9.0])
+
+
+def test_label_crown_is_the_top_of_the_labels_points_near_the_body():
+    """A person (a 1.75 m capsule) and a 2.0 m post 0.8 m beside them, both in the label: the crown
+    near the person is their top, not the post's; near nothing it is None."""
+    person = Blob((0.0, 1.0), (0.0, 1.0), 0, 1)
+    post = Blob((0.8, 1.0), (0.8, 1.0), 0, 1, height_m=2.0, radius_m=0.1)
+    empty = Scene((CAM,), ROOM, (), n_frames=1).render(0)[CAM.name]
+    depth = Scene((CAM,), ROOM, (person, post), n_frames=1).render(0)[CAM.name]
+    masks = {CAM.name: np.where(np.abs(depth - empty) > 0.05, 3, 0)}
+    crown = label_crown([CAM], {CAM.name: depth}, masks, 3, (0.0, 1.0))
+    assert crown == pytest.approx(1.75, abs=0.05)
+    assert label_crown([CAM], {CAM.name: depth}, masks, 3, (0.8, 1.0)) == pytest.approx(2.0, abs=0.05)
+    assert label_crown([CAM], {CAM.name: depth}, masks, 3, (-2.0, 1.0)) is None  # no point of the label near
+    assert label_crown([CAM], {CAM.name: depth}, masks, 4, (0.0, 1.0)) is None  # another label
 
 
 def test_spheres_are_seen_through_any_camera():

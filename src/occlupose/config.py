@@ -46,6 +46,7 @@ COMMENTS = {
                 "heading_prior": "weight of the prior that a walking person faces where they walk",
                 "facing_prior": "weight of the prior that a person not walking faces the cameras, not away",
                 "floor_prior": "cost of a body part 10 cm under the floor (quadratic)",
+                "crown_prior": "cost of a body whose top is 10 cm under the highest point its label measures above it (quadratic)",
                 "body_height_m": "body height, m (0 = from the label's top in the first frames)",
                 "body_width_m": "shoulder breadth, m (0 = from the label's width in the first frames)",
                 "floor_z_m": "height of the floor in the world frame, m",

@@ -24,7 +24,12 @@ from .scoring import DIFFUSION, Scorer, active_dofs, state_model
 if TYPE_CHECKING:
     from .tracker import TrackerConfig
 
-__all__ = ["PersonTracker", "surface_point", "floor_leg_angles"]
+__all__ = ["PersonTracker", "surface_point", "floor_leg_angles", "label_crown", "CROWN_REACH_M"]
+
+#: How far (horizontally, metres) from the pelvis the label's points may lie and count for its crown: an
+#: upright person's crown is within a head radius of the pelvis's vertical, a bending one's highest
+#: point (the back) within the torso's length; 0.3 m also allows for the estimate being a torso radius off.
+CROWN_REACH_M = 0.3
 
 
 def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_z: float = 0.0) -> tuple[float, float]:
@@ -48,6 +53,24 @@ def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndar
             xyz = np.column_stack([local, depth[pick]])
             points.append(xyz @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3])
     return np.median(np.concatenate(points), axis=0) if points else None
+
+
+def label_crown(cameras, depth_m: dict, masks: dict, label_id: int, xy, reach_m: float = CROWN_REACH_M) -> float | None:
+    """The highest point (metres, world z) the label's measured pixels show within ``reach_m`` of ``xy``
+    horizontally, over all cameras: the 99th percentile of their heights (a stray pixel at the
+    silhouette's edge does not set it), or None with fewer than 20 such pixels."""
+    heights = []
+    for camera in cameras:
+        depth = np.asarray(depth_m[camera.name])
+        pick = (masks[camera.name] == label_id) & (depth > 0)
+        if not pick.any():
+            continue
+        local = camera.ray_map[pick] * depth[pick][:, None]
+        xyz = np.column_stack([local, depth[pick]]) @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3]
+        near = np.sum((xyz[:, :2] - np.asarray(xy)[None, :2]) ** 2, axis=1) <= reach_m * reach_m
+        heights.append(xyz[near, 2])
+    heights = np.concatenate(heights) if heights else np.empty(0)
+    return float(np.percentile(heights, 99)) if heights.size >= 20 else None
 
 
 class PersonTracker:
@@ -129,9 +152,10 @@ class PersonTracker:
             eye = np.mean([c.T_world_camera[:2, 3] for c in self.cameras], axis=0)
             to_cameras = float(np.arctan2(eye[1] - self.pose[1], eye[0] - self.pose[0]))
             searched = np.array(state.visible, dtype=bool)  # III-D: the filter estimates the visible parts
+            crown = label_crown(self.cameras, depth_m, masks, label.id, self.pose[:2]) if self.config.crown_prior > 0 else None
             log_weight = Scorer(likelihood, self.shape, searched, self.config.pose_prior, self.heading,
                                  self.config.heading_prior, to_cameras, self.config.facing_prior, self.config.floor_z_m,
-                                 self.config.floor_prior)
+                                 self.config.floor_prior, crown, self.config.crown_prior)
             active = active_dofs(searched)
             widen = np.ones(N_DOF)
             for part in np.flatnonzero(state.reappeared):

@@ -1,6 +1,6 @@
 """Stage 3's state model and scoring (paper III-C): the motion model the filters diffuse with, and the
 log-weight of a particle, the paper's ``-sigma`` (III-C.2, :mod:`occlupose.hypotheses`) minus our
-priors (rest pose, facing, floor).
+priors (rest pose, facing, floor, crown).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from .body import (DOF_LIMITS, HEAD_PART, LIMB_DOFS, N_PARTS, PART_DOFS, PART_PA
 from .filters import StateModel
 from .hypotheses import Likelihood
 
-__all__ = ["DIFFUSION", "state_model", "moved_parts", "Scorer", "floor_penetration", "active_dofs"]
+__all__ = ["DIFFUSION", "state_model", "moved_parts", "Scorer", "floor_penetration", "crown_shortfall", "CROWN_MARGIN_M", "active_dofs"]
 
 #: Per-DOF diffusion standard deviation per frame (metres, radians): root 3 cm, torso 0.06 rad,
 #: head 0.12, shoulders 0.15, elbows 0.2, hips 0.12, knees 0.15.
@@ -47,9 +47,11 @@ class Scorer:
 
     def __init__(self, likelihood: Likelihood, shape: BodyShape, visible: np.ndarray, prior: float,
                  heading: float | None = None, heading_prior: float = 0.0, facing: float | None = None,
-                 facing_prior: float = 0.0, floor_z: float = 0.0, floor_prior: float = 0.0):
+                 facing_prior: float = 0.0, floor_z: float = 0.0, floor_prior: float = 0.0,
+                 crown_z: float | None = None, crown_prior: float = 0.0):
         self.likelihood, self.shape, self.radii = likelihood, shape, shape.radii()
         self.floor_z, self.floor_prior = floor_z, floor_prior
+        self.crown_z, self.crown_prior = crown_z, crown_prior
         self.visible, self.prior = visible, prior
         self.heading, self.heading_prior = heading, heading_prior
         self.facing, self.facing_prior = facing, facing_prior
@@ -75,6 +77,8 @@ class Scorer:
             log_w = log_w - self.facing_prior * (1.0 - np.cos(particles[:, YAW] - self.facing))
         if self.floor_prior > 0:  # nothing of a body goes through the floor (a body sunk to its knees fits a label's top)
             log_w = log_w - self.floor_prior * floor_penetration(segments, self.radii, self.floor_z)
+        if self.crown_z is not None and self.crown_prior > 0:  # nor does it stay under its own head's measured top
+            log_w = log_w - self.crown_prior * crown_shortfall(segments, self.radii, self.crown_z)
         return log_w
 
     def _bases_for(self, particles, segments, dofs, fixed):
@@ -102,6 +106,24 @@ def floor_penetration(segments: np.ndarray, radii: np.ndarray, floor_z: float = 
     lowest = np.minimum(segments[:, :, 0, 2] - radii[None, :, 0], segments[:, :, 1, 2] - radii[None, :, 1])
     under = np.maximum(floor_z - lowest, 0.0) / 0.1
     return np.sum(under * under, axis=1)
+
+
+#: How far (m) the body's top may stay under the label's crown before the crown prior charges it: two
+#: grid cells, the body's height being built from the label's cells (half a cell of rounding) and
+#: re-measured within 4 cm (lifecycle.sizing); the failure the prior is for is a body 30 cm under.
+CROWN_MARGIN_M = 0.10
+
+
+def crown_shortfall(segments: np.ndarray, radii: np.ndarray, crown_z: float) -> np.ndarray:
+    """``(N,)`` ``((crown_z - CROWN_MARGIN_M - highest point) / 0.1 m)**2`` where the body's highest
+    point (over all parts: an end point plus its radius there) is more than CROWN_MARGIN_M under
+    ``crown_z``, else 0, for ``segments : (N, P, 2, 3)``. The mirror of :func:`floor_penetration`:
+    ``crown_z`` is the highest point the person's label measures above the body
+    (:func:`occlupose.person.label_crown`), and a body whose every part is well under it leaves the
+    person's own top unexplained."""
+    highest = np.maximum(segments[:, :, 0, 2] + radii[None, :, 0], segments[:, :, 1, 2] + radii[None, :, 1]).max(axis=1)
+    short = np.maximum(crown_z - CROWN_MARGIN_M - highest, 0.0) / 0.1
+    return short * short
 
 
 def active_dofs(searched: np.ndarray) -> np.ndarray:

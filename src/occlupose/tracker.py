@@ -49,6 +49,7 @@ class TrackerConfig:
     heading_prior: float = 20.0  # weight of the prior that a walking person faces where they walk (0 = the paper)
     facing_prior: float = 5.0  # weight of the prior that a person who is not walking faces the cameras rather than away (0 = the paper)
     floor_prior: float = 50.0  # cost of a part 10 cm under the floor (quadratic in the depth; 0 = the paper)
+    crown_prior: float = 50.0  # cost of a body whose top is 10 cm under the highest point its label measures above it (quadratic; 0 = the paper)
     body_height_m: float | None = None  # None: estimated from the label's top over the first frames
     body_width_m: float | None = None  # shoulder breadth; None: estimated from the label's width over the first frames
     floor_z_m: float = 0.0  # height of the floor in the world frame (the label's height is measured from it)
@@ -63,7 +64,7 @@ class TrackerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"Expected {name} an integer >= 0, got {value!r}")
-        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_prior", "floor_z_m", "reid_window_s", "reid_gate_m"):
+        for name in ("pose_prior", "heading_prior", "facing_prior", "floor_prior", "crown_prior", "floor_z_m", "reid_window_s", "reid_gate_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or (name != "floor_z_m" and value < 0):
                 raise ValueError(f"Expected {name} a finite number{' >= 0' if name != 'floor_z_m' else ''}, got {value!r}")
