@@ -29,13 +29,15 @@ SEED = 11
 FAST = dict(n_particles=40, n_layers=2)
 
 
-def _dark_scenario(name: str, duration_s: float, clothing: str, stream: int, start_xy, moves):
-    """One person (1.75 m) in dark ``clothing`` in a 6 x 5 m room before one Kinect v1 that reads the
-    walls; ``moves(choreography)`` gives their motion from ``start_xy``."""
-    base = {"name": name, "duration_s": duration_s, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8]},
+def _dark_scenario(name: str, duration_s: float, clothing: str, stream: int, start_xy, moves, height_m: float = 1.75,
+                   room=None, furniture=()):
+    """One person (``height_m``) in dark ``clothing`` in a 6 x 5 m room (``room``: extra room keys,
+    e.g. an open side) before one Kinect v1; ``moves(choreography)`` gives their motion from ``start_xy``."""
+    base = {"name": name, "duration_s": duration_s, "fps": FPS, "seed": SEED, "room": {"size_m": [6.0, 5.0, 2.8], **(room or {})},
+            **({"furniture": list(furniture)} if furniture else {}),
             "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
     draft = parse_scenario(base, base["name"])
-    person = Choreography(draft, BodyDimensions(1.75, 1.0), np.random.default_rng([SEED, stream]), start_xy, 0.0)
+    person = Choreography(draft, BodyDimensions(height_m, 1.0), np.random.default_rng([SEED, stream]), start_xy, 0.0)
     moves(person)
     people = [{"id": 1, "dark_clothing": clothing, "segments": person.segments}]
     return parse_scenario({**base, "people": people}, base["name"])
@@ -137,14 +139,9 @@ def test_legs_the_sensor_cannot_read_stand_on_the_floor():
 def _behind_table_scenario():
     """A dark top behind a table, the wall behind out of the sensor's reach (the room open on that
     side): a person of 1.55 m walks behind the table and stands there."""
-    base = {"name": "dark_top_behind_table", "duration_s": 7.0, "fps": FPS, "seed": SEED,
-            "room": {"size_m": [6.0, 5.0, 2.8], "open_sides": ["y+"]},
-            "furniture": [{"type": "table", "name": "table", "position_m": [3.0, 2.55], "yaw_deg": 0.0, "size_m": [1.6, 0.8, 0.76]}],
-            "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}]}
-    draft = parse_scenario(base, base["name"])
-    person = Choreography(draft, BodyDimensions(1.55, 1.0), np.random.default_rng([SEED, 2]), (1.0, 3.3), 0.0)
-    person.walk((3.0, 3.3), speed=0.8).idle(4.5)
-    return parse_scenario({**base, "people": [{"id": 1, "dark_clothing": "top", "segments": person.segments}]}, base["name"])
+    table = {"type": "table", "name": "table", "position_m": [3.0, 2.55], "yaw_deg": 0.0, "size_m": [1.6, 0.8, 0.76]}
+    return _dark_scenario("dark_top_behind_table", 7.0, "top", 2, (1.0, 3.3), lambda person: person.walk((3.0, 3.3), speed=0.8).idle(4.5),
+                          height_m=1.55, room={"open_sides": ["y+"]}, furniture=[table])
 
 
 def test_a_body_does_not_sink_behind_the_table_under_its_own_head():
@@ -175,5 +172,3 @@ def test_a_body_does_not_sink_behind_the_table_under_its_own_head():
     # CROWN_MARGIN_M, 10 cm), 25.2 cm without it
     assert sunk[50.0] < 0.15, f"with the crown prior the head sank {100 * sunk[50.0]:.1f} cm under the person's"
     assert sunk[0.0] > 0.18, f"the control sank only {100 * sunk[0.0]:.1f} cm: the test cannot fail"
-
-

@@ -24,7 +24,7 @@ from .scoring import DIFFUSION, Scorer, active_dofs, state_model
 if TYPE_CHECKING:
     from .tracker import TrackerConfig
 
-__all__ = ["PersonTracker", "surface_point", "floor_leg_angles", "label_crown", "CROWN_REACH_M"]
+__all__ = ["PersonTracker", "label_points", "surface_point", "floor_leg_angles", "label_crown", "CROWN_REACH_M"]
 
 #: How far (horizontally, metres) from the pelvis the label's points may lie and count for its crown: an
 #: upright person's crown is within a head radius of the pelvis's vertical, a bending one's highest
@@ -42,9 +42,9 @@ def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_
     return tilt + float(torso_pitch), tilt
 
 
-def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray | None:
-    """``(3,)`` world metres: the median of the label's measured points (its pixels back-projected), or None."""
-    points = []
+def label_points(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray:
+    """``(n, 3)`` world metres: the label's measured pixels back-projected, over all cameras."""
+    points = [np.empty((0, 3))]
     for camera in cameras:
         depth = np.asarray(depth_m[camera.name])
         pick = (masks[camera.name] == label_id) & (depth > 0)
@@ -52,24 +52,21 @@ def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndar
             local = camera.ray_map[pick] * depth[pick][:, None]
             xyz = np.column_stack([local, depth[pick]])
             points.append(xyz @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3])
-    return np.median(np.concatenate(points), axis=0) if points else None
+    return np.concatenate(points)
+
+
+def surface_point(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray | None:
+    """``(3,)`` world metres: the median of the label's measured points (:func:`label_points`), or None."""
+    points = label_points(cameras, depth_m, masks, label_id)
+    return np.median(points, axis=0) if len(points) else None
 
 
 def label_crown(cameras, depth_m: dict, masks: dict, label_id: int, xy, reach_m: float = CROWN_REACH_M) -> float | None:
-    """The highest point (metres, world z) the label's measured pixels show within ``reach_m`` of ``xy``
-    horizontally, over all cameras: the 99th percentile of their heights (a stray pixel at the
-    silhouette's edge does not set it), or None with fewer than 20 such pixels."""
-    heights = []
-    for camera in cameras:
-        depth = np.asarray(depth_m[camera.name])
-        pick = (masks[camera.name] == label_id) & (depth > 0)
-        if not pick.any():
-            continue
-        local = camera.ray_map[pick] * depth[pick][:, None]
-        xyz = np.column_stack([local, depth[pick]]) @ camera.T_world_camera[:3, :3].T + camera.T_world_camera[:3, 3]
-        near = np.sum((xyz[:, :2] - np.asarray(xy)[None, :2]) ** 2, axis=1) <= reach_m * reach_m
-        heights.append(xyz[near, 2])
-    heights = np.concatenate(heights) if heights else np.empty(0)
+    """The highest point (metres, world z) the label's measured points (:func:`label_points`) show
+    within ``reach_m`` of ``xy`` horizontally: the 99th percentile of their heights (a stray pixel at
+    the silhouette's edge does not set it), or None with fewer than 20 such points."""
+    points = label_points(cameras, depth_m, masks, label_id)
+    heights = points[np.sum((points[:, :2] - np.asarray(xy)[None, :2]) ** 2, axis=1) <= reach_m * reach_m, 2]
     return float(np.percentile(heights, 99)) if heights.size >= 20 else None
 
 
