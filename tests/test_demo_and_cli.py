@@ -230,6 +230,29 @@ def test_cli_reports_a_bad_sequence_in_one_line(tmp_path, capsys):
     assert "missing field 'frame_count'" in err and err.count("\n") == 1
 
 
+def test_an_empty_or_broken_recording_is_an_error_not_a_run_of_zero_frames(small_demo_dir, tmp_path, capsys):
+    """Issue 21: a sequence folder whose depth folder is missing, or whose every frame is bad, is exit status 2
+    with a line naming the folder and what is missing, and leaves no poses file (was: "0 frames, 360 skipped", 0)."""
+    import shutil
+
+    seq = tmp_path / "seq"
+    shutil.copytree(small_demo_dir, seq)
+    shutil.rmtree(seq / "depth" / "kinect")
+    out = tmp_path / "poses.jsonl"
+    for command in (["info", str(seq)], ["track", str(seq), "--out", str(out), "--quiet"]):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert f"occlupose: {seq}: the depth images of camera 'kinect' are missing: expected a folder" in err, err
+        assert err.count("\n") == 1 and not out.exists()
+    shutil.copytree(small_demo_dir / "depth", seq / "depth", dirs_exist_ok=True)
+    for png in (seq / "depth" / "kinect").iterdir():
+        png.write_bytes(png.read_bytes()[:60])  # every frame truncated
+    assert main(["track", str(seq), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"occlupose: {seq}: none of the 10 frames could be read (frame 0: {seq}/depth/kinect/000000.png: " in err, err
+    assert not out.exists()
+
+
 def test_defaults_are_the_papers():
     hmm = HMMParams()
     assert (hmm.alpha, hmm.beta, hmm.gamma) == (0.01, 0.1, 0.4) and np.isclose(hmm.psi, np.exp(-38))

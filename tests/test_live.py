@@ -346,7 +346,7 @@ def test_realsense_source_errors_and_stream_with_a_fake_library(monkeypatch):
     stream = [_DepthFrame(u, 1000.0 + 33.0 * i) for i, u in enumerate(units)]
     monkeypatch.setitem(sys.modules, "pyrealsense2", _fake_pyrealsense2(1, stream))
     source = open_live_source("realsense:123", camera_pose=CameraPose(0, 0, 1.2, 0, 10, 0))
-    assert source.placement.startswith("given:") and source.cameras[0].T_world_camera[2, 3] == 1.2
+    assert str(source.placement).startswith("given:") and source.cameras[0].T_world_camera[2, 3] == 1.2
     source.timeout_s = 0.3  # the fake device sends nothing after its frames: the stream then fails
     got = []
     with pytest.raises(RealSenseError, match="no depth frame from the RealSense for 0.3 s"):

@@ -196,22 +196,23 @@ def test_the_floor_places_a_camera_without_a_pose(sequence, tmp_path):
     assert abs(placed.T_world_camera[2, 0]) < 0.01  # no roll
     floor = true.backproject_image(depth)[..., 2] < 0.02
     assert np.median(np.abs(placed.backproject_image(depth)[floor & (depth > 0)][:, 2])) < 0.02
-    pose = CameraPose.from_text(how.rsplit(" ", 1)[1])  # the sentence gives the same pose as --camera-pose
+    assert how.known and how.source == "floor"
+    pose = CameraPose.from_text(str(how).rsplit(" ", 1)[1])  # the sentence gives the same pose as --camera-pose
     np.testing.assert_allclose(pose.T_world_camera(), placed.T_world_camera, atol=2e-4)
     reader = RosbagReader(write_bag(tmp_path / "floor.bag", sequence))  # its camera has DISTORTION: other rays
-    assert reader.placement.startswith("from the floor") and abs(reader.cameras[0].T_world_camera[2, 3] - 1.9) < 0.04
+    assert str(reader.placement).startswith("from the floor") and abs(reader.cameras[0].T_world_camera[2, 3] - 1.9) < 0.04
     given = RosbagReader(tmp_path / "floor.bag", camera_pose=CameraPose(3.0, 0.25, 1.9, 90.0, 19.25, 0.0))
     np.testing.assert_allclose(given.cameras[0].T_world_camera, true.T_world_camera, atol=2e-3)
-    assert given.placement.startswith("given: CameraPose(x_m=3.0")
+    assert str(given.placement).startswith("given: CameraPose(x_m=3.0") and given.placement.known
 
 
-def test_no_floor_in_view_assumes_a_level_camera_with_a_warning():
+def test_no_floor_in_view_leaves_the_pose_unknown_with_a_warning():
     camera = Camera("c", Intrinsics(80.0, 80.0, 39.5, 29.5, 80, 60))
     wall = np.full((60, 80), 2.0, dtype=np.float32)  # a wall facing the camera: not a floor
-    with pytest.warns(UserWarning, match=r"no floor found in the first frame; a level camera 1 m high is assumed"):
+    with pytest.warns(UserWarning, match=r"no floor in view of the first frame \(no plane facing up \(within 70 deg.*pass --camera-pose"):
         placed, how = place_camera(camera, wall)
-    np.testing.assert_allclose(placed.T_world_camera, CameraPose(0, 0, 1.0).T_world_camera())
-    assert how.startswith("assumed: level, 1 m high")
+    np.testing.assert_allclose(placed.T_world_camera, CameraPose(0, 0, 1.0).T_world_camera())  # only to be shown
+    assert not how.known and str(how).startswith("unknown: no floor in view")
     assert fit_floor(np.zeros((2, 3)), FloorFit(), np.random.default_rng(0)) is None
     with pytest.raises(ValueError, match=r"Expected a depth image of shape \(60, 80\) for camera 'c', got \(60, 79\)"):
         place_camera(camera, wall[:, 1:])

@@ -227,15 +227,38 @@ def test_frames_are_read_lazily(tmp_path):
     assert [i for i, _ in reader.skipped] == [1]
 
 
-def test_reader_opens_with_depth_folder_missing_and_fails_only_on_frames(tmp_path):
+def test_a_recording_without_depth_images_is_an_error_at_opening(tmp_path):
+    """Issue 21: a missing depth folder (or one with no image) named at opening, not a run of zero frames."""
     folder = tmp_path / "seq"
     write_sequence(folder, (small_camera(),))
     for png in (folder / "depth" / "cam").iterdir():
         png.unlink()
-    reader = SequenceReader(folder, strict=True)
-    assert len(reader) == 3
+    with pytest.raises(SequenceFormatError, match=r"none of the 3 depth images of camera 'cam' is in .*depth/cam "
+                                                   r"\(expected 000000\.png"):
+        SequenceReader(folder)
+    (folder / "depth" / "cam").rmdir()
+    with pytest.raises(SequenceFormatError, match=r"the depth images of camera 'cam' are missing: expected a folder "
+                                                   r".*depth/cam with one image per frame"):
+        SequenceReader(folder)
+
+
+def test_a_recording_of_bad_frames_only_is_an_error_after_the_pass(tmp_path):
+    """Issue 21: one bad frame is skipped and counted; every frame bad raises, naming the folder and the first reason."""
+    folder = tmp_path / "seq"
+    write_sequence(folder, (small_camera(),))
+    (folder / "depth" / "cam" / "000001.png").unlink()
+    reader = SequenceReader(folder)
+    with pytest.warns(SkippedFrameWarning):
+        assert [f.index for f in reader] == [0, 2]
+    assert [index for index, _ in reader.skipped] == [1]
+    for png in (folder / "depth" / "cam").iterdir():
+        png.write_bytes(b"not a png")
+    reader = SequenceReader(folder)
+    with pytest.warns(SkippedFrameWarning), pytest.raises(SequenceFormatError, match=r"seq: none of the 3 frames could "
+                                                                                     r"be read \(frame 0: "):
+        list(reader)
     with pytest.raises(DepthImageError, match=r"000000\.png"):
-        next(iter(reader))
+        next(iter(SequenceReader(folder, strict=True)))
 
 
 @pytest.mark.parametrize("index", [-1, 3])

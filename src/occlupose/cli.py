@@ -7,8 +7,8 @@ import os
 import sys
 from pathlib import Path
 
-from .cli_lab import (add_lab_commands, add_recording_options, export, recording_from_args, track_export_path, track_live,
-                      track_viewer)
+from .cli_lab import (add_lab_commands, add_recording_options, export, recording_from_args, require_camera_pose,
+                      track_export_path, track_live, track_viewer)
 
 __all__ = ["main"]
 
@@ -27,9 +27,11 @@ def _cmd_info(args) -> int:
     print(f"{args.sequence}: {info.frame_count} frames at {info.fps:g} fps ({type(reader).__name__})")
     for camera in info.cameras:
         k = camera.intrinsics
-        eye = camera.T_world_camera[:3, 3]
+        placement = getattr(reader, "placement", None)
+        where = "at an unknown place" if placement is not None and not placement.known else \
+            f"at {camera.T_world_camera[:3, 3].round(3).tolist()} m"
         print(f"  camera {camera.name}: {k.width}x{k.height}, fx {k.fx:g} fy {k.fy:g} cx {k.cx:g} cy {k.cy:g}, "
-              f"depth scale {camera.depth_scale:g} m, at {eye.round(3).tolist()} m")
+              f"depth scale {camera.depth_scale:g} m, {where}")
     if info.grid is not None:
         print(f"  grid: {info.grid.min_m} .. {info.grid.max_m} m at {info.grid.resolution_m} m ({info.grid.n_cells:,} cells)")
     if getattr(reader, "placement", None):
@@ -53,12 +55,12 @@ def _track_config(args):
 
 def _cmd_label(args) -> int:
     from .grid import GridBox
-    from .io import open_recording
     from .io.results import write_labels_csv
     from .pipeline import Segmenter, grid_box_from_depth
     from .progress import progress
 
-    reader = open_recording(args.sequence, strict=args.strict)
+    reader = recording_from_args(args)
+    require_camera_pose(reader, "labelling")
     box = reader.info.grid
     if box is None or args.resolution is not None:
         first = reader.frame(0)
@@ -79,6 +81,7 @@ def _cmd_label(args) -> int:
 def _cmd_track(args) -> int:
     import time
 
+    from .errors import SequenceFormatError
     from .io.results import PosesWriter
     from .pipeline import grid_box_from_depth
     from .progress import progress
@@ -108,17 +111,24 @@ def _cmd_track(args) -> int:
         code = track_live(args, out, _track_config(args))  # --format: the frame rate from the live timestamps
         return code if code or export_out is None else export(out, args.format, export_out, None, args.force)
     reader = recording_from_args(args)
+    require_camera_pose(reader)
     box = reader.info.grid or grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     config = _track_config(args)
     tracker = Tracker(reader.cameras, box, config, seed=args.seed, fps=reader.info.fps)
     viewer = track_viewer(args, reader, box)  # --viz / --save: rerun, fed as it tracks
     started = time.perf_counter()
-    with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
-        for frame in progress(reader, total=len(reader), desc=f"tracking ({config.method})", unit="frame", enabled=not args.quiet):
-            estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
-            poses.write(estimate)
-            if viewer is not None:
-                viewer.log_tracked(frame, tracker, estimate)
+    try:
+        with PosesWriter(out) as poses:  # one complete line per frame, flushed: a killed run leaves valid lines
+            for frame in progress(reader, total=len(reader), desc=f"tracking ({config.method})", unit="frame",
+                                  enabled=not args.quiet):
+                estimate = tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
+                poses.write(estimate)
+                if viewer is not None:
+                    viewer.log_tracked(frame, tracker, estimate)
+    except SequenceFormatError:
+        if poses.n_frames == 0:  # a recording of nothing but bad frames: no empty poses file is left behind
+            out.unlink(missing_ok=True)
+        raise
     if viewer is not None:
         viewer.close()
     elapsed, n = time.perf_counter() - started, poses.n_frames
@@ -267,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     label.add_argument("--strict", action="store_true", help="stop at the first bad frame instead of skipping it")
     label.add_argument("--force", action="store_true", help="replace --out if it exists")
     label.add_argument("--quiet", action="store_true")
+    add_recording_options(label)
     label.set_defaults(func=_cmd_label)
     track = sub.add_parser("track", help="track the people of a recording or a live source (stages 1-3) and write poses as JSON lines")
     track.add_argument("sequence", nargs="?", help="a recording: sequence folder, the paper's layout or a ROS bag")

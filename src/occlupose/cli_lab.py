@@ -7,8 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["add_lab_commands", "add_recording_options", "recording_from_args", "track_live", "track_export_path",
-           "export", "track_viewer"]
+__all__ = ["add_lab_commands", "add_recording_options", "recording_from_args", "require_camera_pose", "track_live",
+           "track_export_path", "export", "track_viewer"]
 
 
 def recording_from_args(args):
@@ -18,6 +18,16 @@ def recording_from_args(args):
 
     return open_recording(args.sequence, strict=getattr(args, "strict", False), topic=args.topic,
                           info_topic=args.info_topic, camera_pose=args.camera_pose)
+
+
+def require_camera_pose(recording, what: str = "tracking") -> None:
+    """Raise :class:`CameraPoseError` when ``recording`` (a reader or a live source) placed its camera
+    nowhere: no plausible floor in view and no --camera-pose (see :func:`occlupose.io.placement.place_camera`)."""
+    from .errors import CameraPoseError
+
+    placement = getattr(recording, "placement", None)
+    if placement is not None and not placement.known:
+        raise CameraPoseError(f"{what} needs the camera's pose, and it is {placement}")
 
 
 def _camera_pose(text: str):
@@ -45,6 +55,7 @@ def track_live(args, out: Path, config) -> int:
     source = open_live_source(args.live, camera_pose=args.camera_pose)
     if getattr(source, "placement", None) and not args.quiet:
         print(f"camera pose {source.placement}")
+    require_camera_pose(source)
     with PosesWriter(out) as poses, LiveLoop(source, LiveConfig(queue_size=args.queue)) as loop:
         try:
             for _, estimate in loop.run(LiveTracker(source, config, args.seed)):

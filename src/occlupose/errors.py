@@ -16,3 +16,7 @@ class SequenceFormatError(OcclusionPoseError, ValueError):
 
 class DepthImageError(SequenceFormatError):
     """A depth image is unreadable, truncated, of the wrong type or of the wrong size."""
+
+
+class CameraPoseError(OcclusionPoseError, ValueError):
+    """A recording's camera has no known world pose (no plausible floor in view and none given)."""

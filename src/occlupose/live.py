@@ -60,10 +60,11 @@ class LiveSource(Protocol):
 class ReplaySource:
     """Plays a recording (anything :func:`open_recording` opens) at its real frame rate times ``speed``."""
 
-    def __init__(self, path, speed: float = 1.0):
+    def __init__(self, path, speed: float = 1.0, camera_pose=None):
         if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not 0 < speed <= 1000:
             raise ValueError(f"Expected speed in (0, 1000] (1: real time), got {speed!r}")
-        self.reader = open_recording(path)
+        self.reader = open_recording(path, camera_pose=camera_pose)
+        self.placement = getattr(self.reader, "placement", None)  # a bag's: given, from the floor, or unknown
         self.cameras, self.fps, self.grid = self.reader.cameras, self.reader.info.fps, self.reader.info.grid
         self.speed = float(speed)
         self._closed = threading.Event()
@@ -84,12 +85,13 @@ class ReplaySource:
 def open_live_source(spec: str, camera_pose=None, speed: float = 1.0) -> LiveSource:
     """``realsense`` (the first device), ``realsense:SERIAL`` or ``replay:RECORDING``.
 
-    ``camera_pose`` (an :class:`occlupose.io.rosbag.CameraPose`) places a RealSense camera; without
-    it the floor does (see :func:`occlupose.io.rosbag.place_camera`). A replay keeps its recording's cameras.
+    ``camera_pose`` (an :class:`occlupose.io.rosbag.CameraPose`) places a RealSense camera or a
+    replayed bag's; without it the floor does (see :func:`occlupose.io.placement.place_camera`). A
+    replayed sequence folder keeps its recording's cameras.
     """
     kind, _, argument = spec.partition(":")
     if kind == "replay" and argument:
-        return ReplaySource(argument, speed)
+        return ReplaySource(argument, speed, camera_pose)
     if kind == "realsense":
         from .io.realsense import RealSenseSource
 

@@ -283,6 +283,7 @@ class InriaSequenceReader(DepthRecording):
         self.info = SequenceInfo(_check_fps(fps, self.timestamps_s), len(self.timestamps_s), (camera,), None)
         self.strict = strict
         self.skipped: list[tuple[int, str]] = []
+        self._check_depth_files()
 
     def depth_path(self, camera: str, index: int) -> Path:
         if camera != CAMERA_NAME:

@@ -15,7 +15,8 @@ import numpy as np
 
 from ..camera import Camera
 
-__all__ = ["CameraPose", "FloorFit", "fit_floor", "T_world_camera_from_floor", "place_camera"]
+__all__ = ["CameraPose", "FloorFit", "FloorEstimate", "Placement", "fit_floor", "estimate_floor", "floor_problem",
+           "T_world_camera_from_floor", "place_camera"]
 
 
 #: The camera's body frame (REP 103: x forward, y left, z up) in its optical frame's terms: the columns
@@ -76,7 +77,13 @@ class CameraPose:
 
 @dataclass(frozen=True)
 class FloorFit:
-    """Parameters of the floor estimate of :func:`place_camera` (RANSAC plane fit, metres)."""
+    """Parameters of the floor estimate of :func:`place_camera` (RANSAC plane fit, metres).
+
+    A plane is accepted as the floor only when it is plausible (:func:`floor_problem`): below the
+    camera, the camera's roll within ``max_roll_deg``, its readings covering ``min_area_share`` of
+    the image, and almost nothing seen under it (``max_under_share`` of the readings more than
+    ``under_floor_m`` below it: a depth camera cannot see through the floor).
+    """
 
     inlier_m: float = 0.03
     iterations: int = 300
@@ -86,7 +93,12 @@ class FloorFit:
     refinements: int = 3
     heights_m: tuple[float, float] = (0.1, 5.0)
     max_points: int = 20_000
-    fallback_height_m: float = 1.0  # a level camera this high when no floor is found
+    max_roll_deg: float = 20.0  # a camera on a wall, a tripod or a robot's head stands upright; a rolled one needs a pose
+    min_area_share: float = 0.05  # of the image's 20 x 20 tiles holding floor readings
+    under_floor_m: float = 0.10  # a reading this far under the plane (plus under_floor_per_m2 z^2, for the noise
+    under_floor_per_m2: float = 0.02  # of depth sensors, at most about 0.003 z^2 sigma) is seen through the floor ...
+    max_under_share: float = 0.01  # ... and a plane with more than this share of the readings so is no floor
+    fallback_height_m: float = 1.0  # where an unknown camera is put (level, this high) so it can be shown
 
 
 def fit_floor(points_camera: np.ndarray, fit: FloorFit, rng: np.random.Generator):
@@ -95,7 +107,7 @@ def fit_floor(points_camera: np.ndarray, fit: FloorFit, rng: np.random.Generator
     Returns ``(up : (3,) unit vector in the camera frame, height_m, n_inliers)``, or None when no
     plane facing the camera's up direction holds ``min_inlier_share`` of the points. Among the
     planes holding at least ``lowest_share`` of the best plane's inliers, the lowest wins (the
-    floor, not a table top).
+    floor, not a table top). Whether the plane is plausible is :func:`floor_problem`'s question.
     """
     n = len(points_camera)
     if n < 3:
@@ -116,13 +128,111 @@ def fit_floor(points_camera: np.ndarray, fit: FloorFit, rng: np.random.Generator
         inliers = points_camera[np.abs(points_camera @ normal + height) < fit.inlier_m]
         if len(inliers) < 3:
             return None
-        centre = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
-        normal = -normal if normal[1] > 0 else normal
-        height = -float(normal @ centre)
-    if not fit.heights_m[0] <= height <= fit.heights_m[1]:
-        return None
+        normal, height = _plane(inliers)
+    if not fit.heights_m[0] <= height <= fit.heights_m[1] or -normal[1] <= math.cos(math.radians(fit.max_tilt_deg)):
+        return None  # (the refined plane may have turned to a wall seen from close by)
     return normal, height, len(inliers)
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through ``points : (N, 3)``: its normal along the camera's up (-y) and its height."""
+    centre = points.mean(axis=0)
+    normal = np.linalg.svd(points - centre, full_matrices=False)[2][2]
+    normal = -normal if normal[1] > 0 else normal
+    return normal, -float(normal @ centre)
+
+
+def _pitch_roll_deg(up_camera: np.ndarray) -> tuple[float, float]:
+    """The camera's pitch (down > 0) and roll (left side up > 0) from the world's up in camera coordinates."""
+    return math.degrees(-math.asin(float(np.clip(up_camera[2], -1, 1)))), \
+        math.degrees(math.atan2(-up_camera[0], -up_camera[1]))
+
+
+@dataclass(frozen=True, eq=False)
+class FloorEstimate:
+    """A plane fitted as the floor of one depth image, with what says whether it is one.
+
+    ``up_camera : (3,)`` the floor's normal in camera coordinates, ``height_m`` the camera's height
+    above it; ``pitch_deg`` / ``roll_deg`` the camera's angles it implies; ``n_inliers`` readings on
+    it; ``area_share`` the share of the image's 20 x 20 tiles holding them; ``under_share`` the
+    share of all readings seen under it (see :class:`FloorFit`); ``spread`` the largest
+    change of (height_m, pitch_deg, roll_deg) when the plane is fitted to one half of its readings
+    only (left, right, near or far half): the fit's uncertainty, systematic errors included.
+    """
+
+    up_camera: np.ndarray
+    height_m: float
+    pitch_deg: float
+    roll_deg: float
+    n_inliers: int
+    area_share: float
+    under_share: float
+    spread: tuple[float, float, float]
+
+
+def estimate_floor(camera: Camera, depth_m: np.ndarray, fit: FloorFit = FloorFit(), seed: int = 0) -> FloorEstimate | None:
+    """The floor in ``depth_m : (H, W)`` (metres, 0 = no reading) seen by ``camera``, or None when no
+    plane facing up holds ``fit.min_inlier_share`` of the readings (see :func:`fit_floor`)."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != camera.shape:
+        raise ValueError(f"Expected a depth image of shape {camera.shape} for camera {camera.name!r}, got {depth.shape}")
+    valid = depth > 0
+    rows, cols = np.nonzero(valid)
+    points = np.concatenate([camera.ray_map[valid] * depth[valid, None], depth[valid, None]], axis=1)
+    rng = np.random.default_rng(seed)
+    sample = points if len(points) <= fit.max_points else points[rng.choice(len(points), fit.max_points, replace=False)]
+    found = fit_floor(sample, fit, rng)
+    if found is None:
+        return None
+    up, height, _ = found
+    above = points @ up + height
+    on = np.abs(above) < fit.inlier_m
+    height_tiles, width_tiles = (rows[on] * 20) // depth.shape[0], (cols[on] * 20) // depth.shape[1]
+    area = len(np.unique(height_tiles * 20 + width_tiles)) / 400.0
+    pitch, roll = _pitch_roll_deg(up)
+    halves = (cols[on] < depth.shape[1] / 2, points[on, 2] < np.median(points[on, 2]))
+    spread = np.zeros(3)
+    for half in (h for mask in halves for h in (mask, ~mask)):
+        if half.sum() >= 3:
+            sub_up, sub_height = _plane(points[on][half])
+            spread = np.maximum(spread, np.abs(np.array([sub_height, *_pitch_roll_deg(sub_up)]) - (height, pitch, roll)))
+    return FloorEstimate(up, float(height), pitch, roll, int(on.sum()), float(area),
+                         float((above < -(fit.under_floor_m + fit.under_floor_per_m2 * points[:, 2] ** 2)).mean()),
+                         tuple(float(v) for v in spread))
+
+
+def floor_problem(estimate: FloorEstimate | None, fit: FloorFit = FloorFit()) -> str | None:
+    """Why ``estimate`` is not the floor (a sentence), or None when it is plausible (see :class:`FloorFit`)."""
+    if estimate is None:
+        return (f"no plane facing up (within {fit.max_tilt_deg:g} deg of the camera's up), {fit.heights_m[0]:g}-"
+                f"{fit.heights_m[1]:g} m under the camera, holds {fit.min_inlier_share:.0%} of the readings")
+    if abs(estimate.roll_deg) > fit.max_roll_deg:
+        return (f"the best plane would roll the camera {estimate.roll_deg:.0f} deg, more than the "
+                f"{fit.max_roll_deg:g} deg an upright camera allows")
+    if estimate.under_share > fit.max_under_share:
+        return (f"the best plane has {estimate.under_share:.1%} of the readings well under it (at most "
+                f"{fit.max_under_share:.0%}: nothing is seen through a floor)")
+    if estimate.area_share < fit.min_area_share:
+        return f"the best plane covers {estimate.area_share:.0%} of the image (at least {fit.min_area_share:.0%})"
+    return None
+
+
+@dataclass(frozen=True, eq=False)
+class Placement:
+    """How a camera got its world pose: ``source`` "given" (``--camera-pose``), "floor" (fitted,
+    ``floor`` holds the fit) or "unknown" (no plausible floor in view: the camera is put level,
+    ``FloorFit.fallback_height_m`` high, only so that it can be shown); ``text`` says it in a sentence."""
+
+    source: str
+    text: str
+    floor: FloorEstimate | None = None
+
+    @property
+    def known(self) -> bool:
+        return self.source != "unknown"
+
+    def __str__(self) -> str:
+        return self.text
 
 
 def T_world_camera_from_floor(up_camera: np.ndarray, height_m: float) -> np.ndarray:
@@ -140,35 +250,33 @@ def T_world_camera_from_floor(up_camera: np.ndarray, height_m: float) -> np.ndar
 
 
 def place_camera(camera: Camera, depth_m: np.ndarray, pose: CameraPose | None = None, fit: FloorFit = FloorFit(),
-                 seed: int = 0) -> tuple[Camera, str]:
-    """``camera`` with a world pose, and a sentence saying where it came from.
+                 seed: int = 0) -> tuple[Camera, Placement]:
+    """``camera`` with a world pose, and the :class:`Placement` that says where it came from.
 
     With ``pose``, that pose. Without, the floor is fitted to the readings of ``depth_m : (H, W)``
-    (metres) and the camera put above the world origin at the fitted height, its optical axis
-    along +x seen from above (the floor is z = 0). With no floor in view (see :func:`fit_floor`),
-    a level camera ``fit.fallback_height_m`` high, with a warning.
+    (metres; :func:`estimate_floor`) and, when it is plausible (:func:`floor_problem`), the camera
+    is put above the world origin at the fitted height, its optical axis along +x seen from above
+    (the floor is z = 0). With no plausible floor in view the pose is unknown (``placement.known``
+    is False, with a warning): the camera is put level, ``fit.fallback_height_m`` high, and
+    tracking refuses it until a pose is given.
     """
     if pose is not None:
-        return _with_pose(camera, pose.T_world_camera()), f"given: {pose}"
-    depth = np.asarray(depth_m, dtype=np.float64)
-    if depth.shape != camera.shape:
-        raise ValueError(f"Expected a depth image of shape {camera.shape} for camera {camera.name!r}, got {depth.shape}")
-    valid = depth > 0
-    points = np.concatenate([camera.ray_map[valid] * depth[valid, None], depth[valid, None]], axis=1)
-    rng = np.random.default_rng(seed)
-    if len(points) > fit.max_points:
-        points = points[rng.choice(len(points), fit.max_points, replace=False)]
-    found = fit_floor(points, fit, rng)
-    if found is None:
-        warnings.warn(f"camera {camera.name!r}: no floor found in the first frame; a level camera "
-                      f"{fit.fallback_height_m:g} m high is assumed (pass --camera-pose)", stacklevel=2)
+        return _with_pose(camera, pose.T_world_camera()), Placement("given", f"given: {pose}")
+    estimate = estimate_floor(camera, depth_m, fit, seed)
+    problem = floor_problem(estimate, fit)
+    if problem is not None:
+        warnings.warn(f"camera {camera.name!r}: no floor in view of the first frame ({problem}); its pose is "
+                      "unknown: pass --camera-pose X,Y,Z,YAW,PITCH,ROLL", stacklevel=2)
         return _with_pose(camera, CameraPose(0.0, 0.0, fit.fallback_height_m).T_world_camera()), \
-            f"assumed: level, {fit.fallback_height_m:g} m high (no floor found in the first frame)"
-    up, height, n_inliers = found
-    pitch, roll = math.degrees(-math.asin(up[2])), math.degrees(math.atan2(-up[0], -up[1]))
-    return _with_pose(camera, T_world_camera_from_floor(up, height)), \
-        (f"from the floor ({n_inliers} points of the first frame): {height:.3f} m high, pitched {pitch:.1f} deg down, "
-         f"roll {roll:.1f} deg; as --camera-pose 0,0,{height:.3f},0,{pitch:.2f},{roll:.2f}")
+            Placement("unknown", f"unknown: no floor in view of the first frame ({problem}); "
+                      "pass --camera-pose X,Y,Z,YAW,PITCH,ROLL", estimate)
+    e = estimate
+    spread_h, spread_pitch, spread_roll = e.spread
+    return _with_pose(camera, T_world_camera_from_floor(e.up_camera, e.height_m)), Placement(
+        "floor", f"from the floor ({e.n_inliers} readings of the first frame, {e.area_share:.0%} of the image): "
+        f"{e.height_m:.3f} m high (+-{spread_h:.3f}), pitched {e.pitch_deg:.1f} deg down (+-{spread_pitch:.1f}), "
+        f"roll {e.roll_deg:.1f} deg (+-{spread_roll:.1f}); as --camera-pose 0,0,{e.height_m:.3f},0,"
+        f"{e.pitch_deg:.2f},{e.roll_deg:.2f}", e)
 
 
 def _with_pose(camera: Camera, T_world_camera: np.ndarray) -> Camera:

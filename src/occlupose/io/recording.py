@@ -110,11 +110,36 @@ class DepthRecording:
         return Frame(index, float(self.timestamps_s[index]), depth)
 
     def __iter__(self):
+        read = 0
         for index in range(self.info.frame_count):
             try:
-                yield self.frame(index)
+                frame = self.frame(index)
             except SequenceFormatError as exc:
                 self._skip(index, exc)
+                continue
+            read += 1
+            yield frame
+        self._check_some_read(read)
+
+    def _check_some_read(self, read: int) -> None:
+        """After a pass: raise when frames were expected and every one was bad (a recording of nothing)."""
+        if read == 0 and self.skipped:
+            index, reason = self.skipped[0]
+            raise SequenceFormatError(f"{self.folder}: none of the {len(self.skipped)} frames could be read "
+                                      f"(frame {index}: {reason})")
+
+    def _check_depth_files(self) -> None:
+        """At opening: raise when a recording has no frames, or a camera none of its depth images."""
+        if self.info.frame_count == 0:
+            raise SequenceFormatError(f"{self.folder}: the recording has no depth frames (frame_count 0)")
+        for camera in self.info.cameras:
+            first = self.depth_path(camera.name, 0)
+            if not first.parent.is_dir():
+                raise SequenceFormatError(f"{self.folder}: the depth images of camera {camera.name!r} are missing: "
+                                          f"expected a folder {first.parent} with one image per frame ({first.name}, ...)")
+            if not any(self.depth_path(camera.name, i).is_file() for i in range(self.info.frame_count)):
+                raise SequenceFormatError(f"{self.folder}: none of the {self.info.frame_count} depth images of camera "
+                                          f"{camera.name!r} is in {first.parent} (expected {first.name}, ...)")
 
     def _skip(self, index: int, exc: SequenceFormatError) -> None:
         """A bad frame: raise when ``strict``, else count it in ``skipped``, log it and warn."""

@@ -240,12 +240,16 @@ class RosbagReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, in one pass over the bag (bad images skipped, see the class)."""
-        messages = self._bag.messages(connections=self._connections)
+        messages, read = self._bag.messages(connections=self._connections), 0
         for index, (_, _, raw) in enumerate(messages):
             try:
-                yield self._decode(index, raw)
+                frame = self._decode(index, raw)
             except SequenceFormatError as exc:
                 self._skip(index, exc)
+                continue
+            read += 1
+            yield frame
+        self._check_some_read(read)
 
     def groundtruth(self):
         return None

@@ -227,6 +227,7 @@ class SequenceReader(DepthRecording):
             self.timestamps_s = _read_timestamps(stamps_path, self.info.frame_count)
         else:
             self.timestamps_s = np.arange(self.info.frame_count) / self.info.fps
+        self._check_depth_files()
 
     def depth_path(self, camera: str, index: int) -> Path:
         return self.folder / "depth" / camera / f"{index:06d}.png"
