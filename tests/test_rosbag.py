@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -235,3 +236,26 @@ def test_occlupose_info_and_track_read_a_bag(sequence, tmp_path, capsys):
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert [line["frame"] for line in lines] == list(range(10))
     np.testing.assert_allclose([line["timestamp_s"] for line in lines], np.arange(10) * 0.1, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------- real bags
+REAL_BAGS = sorted((Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "tue_people_recognition").glob("*.bag"))
+
+
+@pytest.mark.skipif(not REAL_BAGS, reason="the real ROS bags of ../shared/data/real are absent (a developer resource)")
+@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.stem for b in REAL_BAGS])
+def test_the_real_third_party_bags_read_as_documented(bag):
+    """Issue 21, ../shared/data/real/README.md: a Toyota HSR's head camera, one 32FC1 frame in metres with about
+    68 % of the pixels unread, its CameraInfo only on the rgb topic; a person about 1.9 m away."""
+    with pytest.raises(RosbagError, match=r"no CameraInfo on /hero/head_rgbd_sensor/depth_registered/camera_info .*"
+                                          r"pass --info-topic, CameraInfo topics: \['/hero/head_rgbd_sensor/rgb/camera_info'\]"):
+        RosbagReader(bag)
+    reader = RosbagReader(bag, info_topic="/hero/head_rgbd_sensor/rgb/camera_info",
+                          camera_pose=CameraPose(0.0, 0.0, 1.2, 0.0, 10.0, 0.0))
+    assert reader.topic == "/hero/head_rgbd_sensor/depth_registered/image" and len(reader) == 1
+    k = reader.cameras[0].intrinsics
+    assert (k.width, k.height) == (640, 480) and abs(k.fx - 537.03) < 0.01 and abs(k.cy - 227.70) < 0.01
+    depth = next(iter(reader)).depth_m[reader.cameras[0].name]
+    assert depth.dtype == np.float32 and 0.28 < (depth > 0).mean() < 0.38  # 62-72 % unread
+    centre = depth[120:360, 240:400]
+    assert 1.6 < np.median(centre[centre > 0]) < 2.1 and not reader.skipped  # the person in the middle
