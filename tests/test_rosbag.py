@@ -9,14 +9,17 @@ import dataclasses
 import json
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
 
 from occlupose.camera import Camera, Intrinsics
 from occlupose.cli import main
-from occlupose.errors import DepthImageError
+from occlupose.errors import DepthImageError, SequenceFormatError
 from occlupose.io import open_recording
 from occlupose.io.rosbag import CameraPose, RosbagError, RosbagReader, fit_floor, FloorFit, is_rosbag, place_camera
 
@@ -259,3 +262,85 @@ def test_the_real_third_party_bags_read_as_documented(bag):
     assert depth.dtype == np.float32 and 0.28 < (depth > 0).mean() < 0.38  # 62-72 % unread
     centre = depth[120:360, 240:400]
     assert 1.6 < np.median(centre[centre > 0]) < 2.1 and not reader.skipped  # the person in the middle
+
+
+# ----------------------------------------------------------------------------------- hostile bags
+@pytest.fixture(scope="module")
+def bag_bytes(sequence, tmp_path_factory):
+    """A valid ROS 1 bag of the 10 frames (with a fixed camera pose, so the floor plays no part)."""
+    return write_bag(tmp_path_factory.mktemp("fuzz") / "ok.bag", sequence).read_bytes()
+
+
+def _read_all_or_format_error(data: bytes, tmp_path, name: str):
+    """Open and iterate a bag of ``data``: the frames read, or the SequenceFormatError raised (anything else propagates)."""
+    path = tmp_path / name
+    path.write_bytes(data)
+    try:
+        reader = RosbagReader(path, camera_pose=CameraPose(0.0, 0.0, 1.9, 0.0, 19.0, 0.0))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return [frame.index for frame in reader], reader.skipped
+    except SequenceFormatError as exc:
+        assert str(exc)
+        return exc
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(cut=st.one_of(st.just(1.0), st.floats(0.0, 1.0)),
+       flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(1, 255)), max_size=8))
+def test_a_truncated_or_corrupted_bag_gives_a_clear_error_or_counted_skips(bag_bytes, tmp_path, cut, flips):
+    """Issue 21: never a traceback from inside rosbags or numpy; a frame either read whole, skipped and counted,
+    or the bag refused with a message."""
+    data = bytearray(bag_bytes[: max(1, int(len(bag_bytes) * cut))] if cut < 1.0 else bag_bytes)
+    for where, value in flips:
+        data[int(where * (len(data) - 1))] ^= value
+    result = _read_all_or_format_error(bytes(data), tmp_path, "fuzz.bag")
+    event("refused" if isinstance(result, Exception) else f"read, {min(len(result[1]), 1)}+ skipped")
+    if not isinstance(result, Exception):
+        frames, skipped = result
+        assert sorted(frames + [index for index, _ in skipped]) == list(range(len(frames) + len(skipped)))
+
+
+_BROKEN = {  # a frame's image message made wrong in one way
+    "encoding": lambda m, v: dataclasses.replace(m, encoding=["rgb8", "8UC1", "", "16SC1"][v % 4]),
+    "height": lambda m, v: dataclasses.replace(m, height=int(m.height) + 1 + v % 5),
+    "width": lambda m, v: dataclasses.replace(m, width=max(0, int(m.width) - 1 - v % 5)),
+    "step": lambda m, v: dataclasses.replace(m, step=v % int(m.step)),
+    "data": lambda m, v: dataclasses.replace(m, data=m.data[: v % len(m.data)]),
+}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(broken=st.dictionaries(st.integers(0, 9), st.tuples(st.sampled_from(sorted(_BROKEN)), st.integers(0, 10**6)),
+                              max_size=10))
+def test_frames_of_a_wrong_size_or_pixel_format_are_skipped_and_counted(sequence, tmp_path, monkeypatch, broken):
+    """Issue 21: a frame with a wrong encoding, size, step or too little data is skipped and counted, whatever the
+    others are; a bag of only such frames is refused with a message (its first frame decides the topic's kind)."""
+    import importlib
+
+    module = importlib.import_module(__name__)
+    real_image = module._image
+
+    def image(types, header, depth_m, encoding, big_endian=False):
+        message = real_image(types, header, depth_m, encoding, big_endian)
+        index = next(i for i, stamp in enumerate(STAMPS) if stamp == header.stamp.sec * 10**9 + header.stamp.nanosec)
+        kind, value = broken.get(index, (None, 0))
+        return _BROKEN[kind](message, value) if kind else message
+
+    STAMPS = [START_NS + round(t * 1e9) for t in sequence.timestamps_s]
+    monkeypatch.setattr(module, "_image", image)
+    (tmp_path / "broken.bag").unlink(missing_ok=True)  # one tmp_path for all examples
+    path = write_bag(tmp_path / "broken.bag", sequence)
+    monkeypatch.setattr(module, "_image", real_image)
+    result = _read_all_or_format_error(path.read_bytes(), tmp_path, "read.bag")
+    if 0 in broken and broken[0][0] == "encoding" or len(broken) == 10:
+        assert isinstance(result, SequenceFormatError), result  # no depth topic, or no frame read
+        return
+    frames, skipped = result
+    assert {index for index, _ in skipped} == set(broken) and frames == sorted(set(range(10)) - set(broken))
+
+
+def test_a_bag_of_a_wrong_pixel_format_is_refused(sequence, tmp_path):
+    path = write_bag(tmp_path / "rgb.bag", sequence, bad=0)  # frame 0 rgb8: the topic is no depth topic
+    with pytest.raises(RosbagError, match=r"no depth image topic \(encodings 16UC1, mono16, 32FC1\)"):
+        RosbagReader(path)
