@@ -54,6 +54,8 @@ def grid_update(q, box, cameras, depths, config, seen=None, previous_state=None,
         points = camera.camera_from_world(centres)
         z = points[:, 2]
         ok = z > 1e-6
+        xy = np.where(ok[:, None], points[:, :2] / np.where(ok, z, 1.0)[:, None], 0.0)
+        ok &= np.sum(xy ** 2, axis=1) < camera.intrinsics.domain_radius ** 2  # a wide lens folds back beyond
         uv = camera.intrinsics.pixels_from_normalised(points[ok, :2] / z[ok, None])
         ui, vi = np.floor(uv[:, 0] + 0.5), np.floor(uv[:, 1] + 0.5)
         inside = (ui >= 0) & (vi >= 0) & (ui < camera.intrinsics.width) & (vi < camera.intrinsics.height)

@@ -112,3 +112,70 @@ def test_pose_is_read_only():
     camera = Camera("c", KINECT)
     with pytest.raises(ValueError):
         camera.T_world_camera[0, 0] = 2.0
+
+
+# ----------------------------------------------------------------------------------- the rational model
+#: An Azure Kinect's depth camera (the factory calibration of pyk4a's test recording, converted as the
+#: Sensor SDK does): OpenCV's rational model, (k1, k2, p1, p2, k3, k4, k5, k6).
+AZURE_DISTORTION = (0.5479397773742676, -0.020971370860934258, 2.0557534298859537e-05, -7.210415787994862e-05,
+                    -0.002652231603860855, 0.8896790742874146, 0.08613020926713943, -0.013910384848713875)
+AZURE_NFOV = Intrinsics(504.6076354980469, 504.7325134277344, 332.78106689453125, 348.8297119140625, 640, 576,
+                        AZURE_DISTORTION)
+AZURE_WFOV = Intrinsics(252.30381774902344, 252.3662567138672, 262.1405334472656, 264.16485595703125, 512, 512,
+                        AZURE_DISTORTION)
+
+
+def _opencv(intrinsics):
+    k = intrinsics
+    return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]]), np.array(k.distortion)
+
+
+@pytest.mark.parametrize("intrinsics", [AZURE_NFOV, DISTORTED], ids=["rational", "brown-conrady"])
+def test_projection_is_opencvs_projectpoints(intrinsics):
+    import cv2
+
+    rng = np.random.default_rng(11)
+    rays = np.column_stack([rng.uniform(-0.6, 0.6, 400), rng.uniform(-0.5, 0.5, 400), np.ones(400)])
+    points = rays * rng.uniform(0.5, 5, (400, 1))
+    K, D = _opencv(intrinsics)
+    expected, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), K, D)
+    uv, _ = Camera("c", intrinsics).project(points)
+    np.testing.assert_allclose(uv, expected[:, 0], rtol=0, atol=1e-9)
+
+
+def test_rational_undistortion_is_opencvs_undistortpoints():
+    import cv2
+
+    rng = np.random.default_rng(12)
+    uv = rng.uniform([0, 0], [640, 576], size=(500, 2))
+    K, D = _opencv(AZURE_NFOV)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 500, 1e-15)  # OpenCV's fixed point, converged
+    expected = cv2.undistortPoints(uv[:, None], K, D, R=None, P=None, criteria=criteria)[:, 0]
+    np.testing.assert_allclose(AZURE_NFOV.normalised_from_pixels(uv), expected, rtol=0, atol=1e-9)
+    assert np.abs(AZURE_NFOV.normalised_from_pixels(uv) - uv / 500).max() > 0.05  # the lens does bend the rays
+
+
+def test_eight_coefficients_without_k4_to_k6_are_brown_conrady():
+    eight = Intrinsics(594.2, 591.0, 339.3, 242.7, 640, 480, (0.06, 0.04, -7.6e-4, 5.0e-4, 0.0, 0.0, 0.0, 0.0))
+    assert eight == DISTORTED and eight.distortion == DISTORTED.distortion and not eight.is_rational
+    assert AZURE_NFOV.is_rational and len(AZURE_NFOV.distortion) == 8 and DISTORTED.domain_radius == np.inf
+    with pytest.raises(ValueError, match=r"shape \(5,\) .* or \(8,\) .*got shape \(6,\)"):
+        Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, (0.1,) * 6)
+
+
+def test_a_wide_angle_rational_lens_has_finite_rays_and_round_trips_inside_its_domain():
+    """The Azure Kinect's WFOV fisheye: OpenCV's fixed point diverges over a third of the image; the
+    rays are finite everywhere, exact up to 72 deg off the axis, and the image corners (beyond the
+    lens model's one-to-one domain, 73 deg, which read nothing) get the rays at its edge."""
+    camera = Camera("wide", AZURE_WFOV)
+    rays = camera.ray_map.astype(np.float64)
+    assert np.isfinite(rays).all()
+    radius = np.hypot(rays[..., 0], rays[..., 1])
+    assert 3.1 < AZURE_WFOV.domain_radius < 3.3 and radius.max() <= AZURE_WFOV.domain_radius * (1 + 1e-6)  # float32
+    v, u = np.mgrid[0:512, 0:512]
+    inside = radius < 3.0  # tan(71.6 deg)
+    uv = AZURE_WFOV.pixels_from_normalised(rays[inside])
+    np.testing.assert_allclose(uv, np.column_stack([u[inside], v[inside]]), atol=2e-3)  # float32 rays: 1e-3 px
+    assert inside.mean() > 0.9 and np.isclose(radius[0, 0], AZURE_WFOV.domain_radius, rtol=1e-6)
+    beyond = np.array([[np.tan(np.radians(80.0)), 0.0, 1.0]])  # would fold back into the image
+    assert np.isnan(camera.project(beyond)[0]).all() and np.isfinite(camera.project([[0.5, 0.2, 1.0]])[0]).all()

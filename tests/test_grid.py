@@ -363,15 +363,17 @@ def test_a_cell_hidden_from_one_camera_but_seen_by_another_is_visible():
 
 
 # ------------------------------------------------------------------ the kernel against its naive twin
-@pytest.mark.parametrize("seed, far_after", [(0, 15), (1, 15), (2, 15), (3, 2), (4, 3), (5, 0)])
+@pytest.mark.parametrize("seed, far_after", [(0, 15), (1, 15), (2, 15), (3, 2), (4, 3), (5, 0), (6, 15), (7, 0)])
 def test_kernel_matches_the_dense_numpy_twin(seed, far_after):
     """Random cameras and depth images with holes; for ``far_after`` 2-3, blocks of pixels that read
-    nothing for the first frames, so cells are first seen after reading nothing, or after being hidden."""
+    nothing for the first frames, so cells are first seen after reading nothing, or after being hidden.
+    Seeds 6 and 7: rational lenses (8 coefficients, an Azure Kinect's model; issue 21)."""
     rng = np.random.default_rng(seed)
     cams = []
     for c in range(rng.integers(1, 3) + (seed == 2)):
+        n_coefficients = 8 if seed >= 6 else 5
         k = Intrinsics(40.0 + 20 * rng.random(), 40.0 + 20 * rng.random(), 15.5, 11.5, 32, 24,
-                       tuple(rng.normal(0, 0.05, 5)) if rng.random() < 0.7 else (0,) * 5)
+                       tuple(rng.normal(0, 0.05, n_coefficients)) if rng.random() < 0.7 or seed >= 6 else (0,) * 5)
         eye = rng.uniform([-1, -3, 0.5], [1, -2, 2.5])
         cams.append(Camera.look_at(f"c{c}", k, eye=eye, target=rng.uniform([-0.5, 0, 0.5], [0.5, 1, 1.5])))
     box = GridBox((-1.0, -0.7, 0.2), (1.0, 1.3, 1.8), 0.1)
@@ -453,3 +455,22 @@ def test_wake_turns_static_cells_moving_and_leaves_empty_ones():
     assert grid.state[wall] == STATIC
     with pytest.raises(ValueError, match="Expected cells a bool array of shape"):
         grid.settle(np.zeros(3, bool))
+
+
+@pytest.mark.parametrize("wall_m", [2.0, 4.0, 6.5])
+def test_the_reach_of_a_surfaces_static_cells_is_what_the_observation_params_say(wall_m):
+    """Issue 19: ``ObservationParams.reach_m`` (used to tell how far a still surface's STATIC cells spread
+    along the ray: the floor's slab far from the camera, a far person's depth) matches the kernel: the
+    cells on the optical axis in front of a wall at ``wall_m`` are STATIC from about ``wall_m - reach``."""
+    box = GridBox((0.5, -0.1, 0.9), (8.0, 0.1, 1.1), 0.05)
+    grid = OccupancyGrid(box, [facing_x()], GridConfig())
+    depth = np.full(SMALL.shape, wall_m, dtype=np.float32)
+    for _ in range(30):
+        grid.update(depth)
+    xs = box.min_m[0] + (np.arange(box.shape[0]) + 0.5) * box.resolution_m
+    column = np.asarray(grid.state)[:, box.shape[1] // 2, box.shape[2] // 2]
+    nearest = xs[np.flatnonzero((column == STATIC) & (xs < wall_m))].min()
+    reach = float(ObservationParams().reach_m(wall_m, box.resolution_m))
+    noise = float(ObservationParams().error_m(wall_m))
+    assert reach - noise - 0.05 <= wall_m - nearest <= reach + 0.05, (wall_m - nearest, reach, noise)
+    assert ObservationParams().error_m(6.5) == pytest.approx(2 * (0.0012 + 0.0019 * 6.1 ** 2) + 0.5 * 2.85e-3 * 6.5 ** 2)

@@ -33,7 +33,7 @@ def _imports(path: Path) -> set[str]:
     return found
 
 
-READERS = ["sequence", "inria", "rosbag"]
+READERS = ["sequence", "inria", "rosbag", "mkv"]
 
 
 @pytest.mark.parametrize("reader", READERS)

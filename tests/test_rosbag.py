@@ -344,3 +344,18 @@ def test_a_bag_of_a_wrong_pixel_format_is_refused(sequence, tmp_path):
     path = write_bag(tmp_path / "rgb.bag", sequence, bad=0)  # frame 0 rgb8: the topic is no depth topic
     with pytest.raises(RosbagError, match=r"no depth image topic \(encodings 16UC1, mono16, 32FC1\)"):
         RosbagReader(path)
+
+
+def test_camera_info_keeps_a_rational_lens_and_ignores_an_unknown_model():
+    """Issue 21: the 8 coefficients of ``rational_polynomial`` (an Azure Kinect's ROS driver) are kept; a fisheye's are not."""
+    from types import SimpleNamespace
+
+    from occlupose.io.rosbag import camera_from_info
+
+    k = [500.0, 0, 320, 0, 500.0, 240, 0, 0, 1]
+    rational = (0.5, -0.1, 0.001, -0.002, 0.01, 0.8, -0.05, 0.02)
+    info = SimpleNamespace(k=k, d=list(rational), distortion_model="rational_polynomial", width=640, height=480)
+    assert camera_from_info(info, "c", "/t").intrinsics.distortion == rational
+    fisheye = SimpleNamespace(k=k, d=[0.1, 0.01, 0.0, 0.0], distortion_model="equidistant", width=640, height=480)
+    with pytest.warns(UserWarning, match=r"'equidistant' .* is neither Brown-Conrady .* nor rational"):
+        assert camera_from_info(fisheye, "c", "/t").intrinsics.distortion == (0.0,) * 5

@@ -1,4 +1,4 @@
-"""Pinhole depth cameras: intrinsics, Brown-Conrady distortion, pose, projection.
+"""Pinhole depth cameras: intrinsics, Brown-Conrady and rational distortion, pose, projection.
 
 Frames (see ``docs/decisions.md``):
 
@@ -11,6 +11,7 @@ Frames (see ``docs/decisions.md``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -19,6 +20,8 @@ import numpy as np
 __all__ = ["Intrinsics", "Camera", "as_transform", "look_at_transform"]
 
 _UNDISTORT_ITERATIONS = 20
+#: Rational model: bisections of the radius, then Newton steps; how far its one-to-one domain is searched.
+_BISECTIONS, _NEWTON_STEPS, _DOMAIN_SEARCH = 40, 4, 10.0
 
 
 def _as_float_array(value, shape, what: str) -> np.ndarray:
@@ -31,6 +34,22 @@ def _as_float_array(value, shape, what: str) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         raise ValueError(f"Expected finite values in {what}, got {array.tolist()}")
     return array
+
+
+def _distortion(value) -> tuple[float, ...]:
+    """Validate distortion coefficients: 5 (Brown-Conrady) or 8 (rational); 8 without k4..k6 become 5."""
+    what = "distortion with shape (5,) (k1, k2, p1, p2, k3) or (8,) (k1, k2, p1, p2, k3, k4, k5, k6)"
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Expected {what}, got {value!r}") from exc
+    if array.shape not in ((5,), (8,)):
+        raise ValueError(f"Expected {what}, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"Expected finite values in distortion, got {array.tolist()}")
+    if len(array) == 8 and not array[5:].any():
+        array = array[:5]
+    return tuple(float(v) for v in array)
 
 
 def as_transform(value, what: str = "T_world_camera") -> np.ndarray:
@@ -70,9 +89,13 @@ def look_at_transform(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Pinhole intrinsics in pixels, with optional Brown-Conrady distortion (OpenCV's order).
+    """Pinhole intrinsics in pixels, with optional lens distortion in OpenCV's model and order.
 
-    ``distortion`` is ``(k1, k2, p1, p2, k3)``; all zero means an ideal pinhole.
+    ``distortion`` is Brown-Conrady's ``(k1, k2, p1, p2, k3)``, or OpenCV's rational model
+    ``(k1, k2, p1, p2, k3, k4, k5, k6)`` (the Azure Kinect's), whose radial factor is
+    ``(1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)``. All zero means an ideal
+    pinhole. Eight coefficients with ``k4 = k5 = k6 = 0`` are the Brown-Conrady model and are kept
+    as its five.
     """
 
     fx: float
@@ -81,7 +104,7 @@ class Intrinsics:
     cy: float
     width: int
     height: int
-    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self):
         for name in ("fx", "fy"):
@@ -96,8 +119,7 @@ class Intrinsics:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 < value <= 16384:
                 raise ValueError(f"Expected {name} an integer in 1..16384 (pixels), got {value!r}")
-        distortion = tuple(float(v) for v in _as_float_array(self.distortion, (5,), "distortion (k1, k2, p1, p2, k3)"))
-        object.__setattr__(self, "distortion", distortion)
+        object.__setattr__(self, "distortion", _distortion(self.distortion))
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
 
@@ -110,33 +132,107 @@ class Intrinsics:
         """Image shape ``(height, width)``."""
         return (self.height, self.width)
 
+    @property
+    def is_rational(self) -> bool:
+        """Whether the distortion has the rational model's denominator (k4, k5, k6)."""
+        return len(self.distortion) == 8
+
+    def _radial(self, r2: np.ndarray) -> np.ndarray:
+        """The radial factor at squared radius ``r2`` (normalised coordinates)."""
+        k1, k2, _, _, k3 = self.distortion[:5]
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if self.is_rational:
+            k4, k5, k6 = self.distortion[5:]
+            radial = radial / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        return radial
+
+    @cached_property
+    def domain_radius(self) -> float:
+        """Normalised radius (``tan`` of the angle off the axis) up to which the rational model is
+        one-to-one: where the distorted radius ``r * radial(r^2)`` stops growing (a wide-angle lens
+        folds back beyond it) or its denominator reaches zero; searched up to ``_DOMAIN_SEARCH``.
+        Infinite for the Brown-Conrady model (no limit applied)."""
+        if not self.is_rational:
+            return math.inf
+        r = np.linspace(0.0, _DOMAIN_SEARCH, 100_001)[1:]
+        k4, k5, k6 = self.distortion[5:]
+        with np.errstate(all="ignore"):
+            distorted = r * self._radial(r * r)
+            bad = (1.0 + r * r * (k4 + r * r * (k5 + r * r * k6)) <= 0) | ~np.isfinite(distorted)
+            bad[1:] |= np.diff(distorted) <= 0
+        return float(r[np.argmax(bad)]) if bad.any() else _DOMAIN_SEARCH
+
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Apply distortion to normalised image coordinates ``xy : (N, 2)`` (x/z, y/z)."""
         if not self.has_distortion:
             return xy
-        k1, k2, p1, p2, k3 = self.distortion
+        p1, p2 = self.distortion[2:4]
         x, y = xy[..., 0], xy[..., 1]
         r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        radial = self._radial(r2)
         xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
         yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         return np.stack([xd, yd], axis=-1)
 
     def undistort(self, xy_distorted: np.ndarray) -> np.ndarray:
-        """Invert :meth:`distort` by fixed-point iteration (OpenCV's ``undistortPoints`` scheme)."""
+        """Invert :meth:`distort`. Brown-Conrady: fixed-point iteration (OpenCV's ``undistortPoints``
+        scheme). Rational: the radius by bisection inside :attr:`domain_radius`, then Newton steps
+        on the full model (the Azure Kinect SDK's unprojection is Newton's; the fixed point does not
+        converge over a wide-angle lens); a point beyond the domain (a fisheye's image corners, which
+        read nothing) gets the ray at its edge, in its direction."""
         if not self.has_distortion:
             return xy_distorted
-        k1, k2, p1, p2, k3 = self.distortion
+        if self.is_rational:
+            return self._undistort_rational(np.asarray(xy_distorted, dtype=np.float64))
+        p1, p2 = self.distortion[2:4]
         xd, yd = xy_distorted[..., 0], xy_distorted[..., 1]
         x, y = xd.copy(), yd.copy()
         for _ in range(_UNDISTORT_ITERATIONS):
             r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            radial = self._radial(r2)
             dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
             dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
             x = (xd - dx) / radial
             y = (yd - dy) / radial
         return np.stack([x, y], axis=-1)
+
+    def _undistort_rational(self, xy_distorted: np.ndarray) -> np.ndarray:
+        radius_d = np.hypot(xy_distorted[..., 0], xy_distorted[..., 1])
+        low, high = np.zeros_like(radius_d), np.full_like(radius_d, self.domain_radius)
+        for _ in range(_BISECTIONS):  # the radial part alone: r * radial(r^2) grows over the domain
+            mid = 0.5 * (low + high)
+            beyond = mid * self._radial(mid * mid) > radius_d
+            high, low = np.where(beyond, mid, high), np.where(beyond, low, mid)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = np.where(radius_d > 0, 0.5 * (low + high) / radius_d, 1.0)
+        xy = xy_distorted * scale[..., None]
+        error = self.distort(xy) - xy_distorted
+        for _ in range(_NEWTON_STEPS):  # the tangential terms, kept only where they reduce the error
+            (a, b), (c, d) = np.moveaxis(self._jacobian(xy), (-2, -1), (0, 1))
+            with np.errstate(invalid="ignore", divide="ignore"):  # a singular step is never better
+                det = a * d - b * c
+                step = np.stack([d * error[..., 0] - b * error[..., 1], a * error[..., 1] - c * error[..., 0]], -1)
+                moved = xy - step / det[..., None]
+                moved_error = self.distort(moved) - xy_distorted
+                smaller = np.hypot(moved_error[..., 0], moved_error[..., 1]) < np.hypot(error[..., 0], error[..., 1])
+                better = smaller & (np.hypot(moved[..., 0], moved[..., 1]) < self.domain_radius)
+            xy = np.where(better[..., None], moved, xy)
+            error = np.where(better[..., None], moved_error, error)
+        return xy
+
+    def _jacobian(self, xy: np.ndarray) -> np.ndarray:
+        """``(..., 2, 2)``: derivatives of :meth:`distort` (rows xd, yd; columns x, y)."""
+        k1, k2, p1, p2, k3, k4, k5, k6 = self.distortion
+        x, y = xy[..., 0], xy[..., 1]
+        r2 = x * x + y * y
+        a, b = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)), 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        da, db = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2), k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+        radial, dradial = a / b, (da * b - a * db) / (b * b)  # d radial / d r^2
+        jacobian = np.empty(xy.shape[:-1] + (2, 2))
+        jacobian[..., 0, 0] = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
+        jacobian[..., 0, 1] = jacobian[..., 1, 0] = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+        jacobian[..., 1, 1] = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
+        return jacobian
 
     def pixels_from_normalised(self, xy: np.ndarray) -> np.ndarray:
         """Undistorted normalised coordinates ``(N, 2)`` to pixel coordinates ``(N, 2)`` (u, v)."""
@@ -210,13 +306,16 @@ class Camera:
         """Project world points.
 
         Returns ``uv : (..., 2)`` pixel coordinates (pixel centres at integers) and
-        ``z : (...)`` depth along the optical axis in metres; points with ``z <= 0`` get NaN ``uv``.
+        ``z : (...)`` depth along the optical axis in metres; points with ``z <= 0``, or beyond a
+        rational lens model's :attr:`~Intrinsics.domain_radius`, get NaN ``uv``.
         """
         points_camera = self.camera_from_world(points_world)
         z = points_camera[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = points_camera[..., :2] / z[..., None]
         xy[z <= 0] = np.nan
+        if self.intrinsics.is_rational:  # beyond the lens model's domain a point would fold back into the image
+            xy[np.hypot(xy[..., 0], xy[..., 1]) >= self.intrinsics.domain_radius] = np.nan
         return self.intrinsics.pixels_from_normalised(xy), z
 
     def backproject(self, uv, depth_m) -> np.ndarray:

@@ -36,6 +36,12 @@ def _cmd_info(args) -> int:
         print(f"  grid: {info.grid.min_m} .. {info.grid.max_m} m at {info.grid.resolution_m} m ({info.grid.n_cells:,} cells)")
     if getattr(reader, "placement", None):
         print(f"  camera pose {reader.placement}")
+    device = getattr(reader, "device", None)  # an MKV's
+    if device is not None:
+        print(f"  device: serial {device.serial or 'unknown'}, depth mode {device.depth_mode or 'unknown'}, "
+              f"sync {device.sync_mode or 'unknown'}")
+    if any(getattr(reader, "unmatched", {}).values()):  # a rig of MKVs: master frames left out
+        print(f"  master frames without a frame of every camera (left out): {reader.unmatched}")
     truth = reader.groundtruth()
     print(f"  ground truth: {'none' if truth is None else f'{len(truth.person_ids)} person(s)'}")
     return 0
@@ -280,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_recording_options(label)
     label.set_defaults(func=_cmd_label)
     track = sub.add_parser("track", help="track the people of a recording or a live source (stages 1-3) and write poses as JSON lines")
-    track.add_argument("sequence", nargs="?", help="a recording: sequence folder, the paper's layout or a ROS bag")
+    track.add_argument("sequence", nargs="?", help="a recording: sequence folder, the paper's layout, a ROS bag, an "
+                       "Azure Kinect / Orbbec .mkv, or a folder of synchronised .mkv files with cameras.toml")
     add_recording_options(track)
     track.add_argument("--live", default=None, metavar="SOURCE", help="track a live source instead: realsense, "
                        "realsense:SERIAL or replay:RECORDING (played at its frame rate; frames are dropped when tracking lags)")

@@ -43,7 +43,7 @@ def add_recording_options(parser) -> None:
     parser.add_argument("--topic", default=None, help="ROS bag: the depth image topic (default: the only one)")
     parser.add_argument("--info-topic", default=None, help="ROS bag: the CameraInfo topic (default: TOPIC's sibling camera_info)")
     parser.add_argument("--camera-pose", type=_camera_pose, default=None, metavar="X,Y,Z,YAW,PITCH,ROLL",
-                        help="ROS bag or --live realsense: the camera's world pose (metres, degrees; world z up, floor "
+                        help="ROS bag, .mkv file or --live realsense: the camera's world pose (metres, degrees; world z up, floor "
                              "z = 0; pitch > 0 looks down); default: fitted to the floor in the first frame")
 
 

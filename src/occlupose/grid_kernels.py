@@ -21,13 +21,17 @@ BLANK_HIDDEN = 255
 
 
 def pack_cameras(cameras) -> np.ndarray:
-    """``(n_cameras, 21)`` float64 rows: R_camera_world (9), t (3), fx, fy, cx, cy, k1, k2, p1, p2, k3."""
+    """``(n_cameras, 25)`` float64 rows: R_camera_world (9), t (3), fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6
+    (OpenCV's rational model; Brown-Conrady's has k4 = k5 = k6 = 0) and the squared normalised radius beyond
+    which the lens model folds back (``Intrinsics.domain_radius`` squared; inf for Brown-Conrady)."""
     rows = []
     for camera in cameras:
         k = camera.intrinsics
         t_cw = camera.T_camera_world
-        rows.append(np.concatenate([t_cw[:3, :3].ravel(), t_cw[:3, 3], [k.fx, k.fy, k.cx, k.cy], k.distortion]))
-    return np.array(rows, dtype=np.float64).reshape(len(rows), 21)
+        distortion = tuple(k.distortion) + (0.0,) * (8 - len(k.distortion))
+        rows.append(np.concatenate([t_cw[:3, :3].ravel(), t_cw[:3, 3], [k.fx, k.fy, k.cx, k.cy], distortion,
+                                    [k.domain_radius ** 2]]))
+    return np.array(rows, dtype=np.float64).reshape(len(rows), 25)
 
 
 @njit_parallel
@@ -36,7 +40,7 @@ def _update_kernel(q, state, seen, blank, vis_cam, vis, origin, res, cams, sizes
     """One forward step of every cell's HMM; see the module docstring. Also fills ``m_stats``.
 
     q : (nx, ny, nz, 3) float32, updated in place; state, vis : (nx, ny, nz) uint8;
-    vis_cam : (n_cam, nx, ny, nz) uint8; cams : (n_cam, 21); sizes : (n_cam, 2) int64 (W, H);
+    vis_cam : (n_cam, nx, ny, nz) uint8; cams : (n_cam, 25); sizes : (n_cam, 2) int64 (W, H);
     depths : (n_cam, H, W) float32 metres; trans : (3, 3); obs : (9,); m_stats : (nx, 5) int64
     (count of M cells, min y, max y, min z, max z) per x slab. ``blank`` (nx, ny, nz) uint8, for cells
     never seen: frames in which some camera's pixel of the cell read nothing (254 at most), or
@@ -52,7 +56,7 @@ def _update_kernel(q, state, seen, blank, vis_cam, vis, origin, res, cams, sizes
     a21, a22 = trans[2, 1], trans[2, 2]
     distorted = np.zeros(n_cam, dtype=np.bool_)
     for c in range(n_cam):
-        for k in range(16, 21):
+        for k in range(16, 24):
             if cams[c, k] != 0.0:
                 distorted[c] = True
     ramp_sig, quant = obs[9], obs[10]
@@ -83,16 +87,19 @@ def _update_kernel(q, state, seen, blank, vis_cam, vis, origin, res, cams, sizes
                         inv_z = 1.0 / z
                         xn = x * inv_z
                         yn = y * inv_z
+                        in_lens = True
                         if distorted[c]:
                             r2 = xn * xn + yn * yn
-                            radial = 1.0 + r2 * (cams[c, 16] + r2 * (cams[c, 17] + r2 * cams[c, 20]))
+                            in_lens = r2 < cams[c, 24]  # beyond, a wide lens's model folds back into the image
+                            radial = (1.0 + r2 * (cams[c, 16] + r2 * (cams[c, 17] + r2 * cams[c, 20]))) \
+                                / (1.0 + r2 * (cams[c, 21] + r2 * (cams[c, 22] + r2 * cams[c, 23])))
                             xd = xn * radial + 2.0 * cams[c, 18] * xn * yn + cams[c, 19] * (r2 + 2.0 * xn * xn)
                             yd = yn * radial + cams[c, 18] * (r2 + 2.0 * yn * yn) + 2.0 * cams[c, 19] * xn * yn
                             xn = xd
                             yn = yd
                         u = cams[c, 12] * xn + cams[c, 14] + 0.5
                         v = cams[c, 13] * yn + cams[c, 15] + 0.5
-                        if u >= 0.0 and v >= 0.0 and u < sizes[c, 0] and v < sizes[c, 1]:
+                        if in_lens and u >= 0.0 and v >= 0.0 and u < sizes[c, 0] and v < sizes[c, 1]:
                             d = depths[c, int(v), int(u)]
                             any_blank = any_blank or d <= 0.0
                             if d > 0.0:

@@ -4,7 +4,7 @@ A bag is a ROS 1 ``.bag`` file or a ROS 2 folder (``metadata.yaml`` with ``.db3`
 storage; a ``.db3``/``.mcap`` file stands for its folder). One depth topic is read
 (``sensor_msgs/Image``, encodings ``16UC1``/``mono16`` in millimetres or ``32FC1`` in metres), with
 the ``sensor_msgs/CameraInfo`` of the same camera (the image topic's sibling ``camera_info``, or
-``info_topic``) for the intrinsics: K, and D for the ``plumb_bob`` / ``rational_polynomial`` models.
+``info_topic``) for the intrinsics: K, and D for the ``plumb_bob`` (5) / ``rational_polynomial`` (8) models.
 Frame times are the image header stamps (the bag's record times when the stamps do not increase),
 in seconds from the first image; ``info.fps`` is one over their median step.
 
@@ -126,9 +126,11 @@ def camera_from_info(message, name: str, topic: str) -> Camera:
         raise RosbagError(f"{topic}: expected K as 9 finite numbers, got {k.tolist()}")
     model = message.distortion_model
     distortion = (d + [0.0] * 5)[:5]
-    if any(d) and (model not in ("plumb_bob", "rational_polynomial") or any(d[5:])):
-        warnings.warn(f"{topic}: distortion model {model!r} with D={d} is not Brown-Conrady (k1, k2, p1, p2, k3); "
-                      "it is ignored (an ideal pinhole is used)", stacklevel=3)
+    if model == "rational_polynomial" and len(d) >= 8 and not any(d[8:]):
+        distortion = d[:8]  # k1 k2 p1 p2 k3 k4 k5 k6, OpenCV's rational model (an Azure Kinect's ROS driver)
+    elif any(d) and (model not in ("plumb_bob", "rational_polynomial") or any(d[5:])):
+        warnings.warn(f"{topic}: distortion model {model!r} with D={d} is neither Brown-Conrady (k1, k2, p1, p2, k3) "
+                      "nor rational (k1 k2 p1 p2 k3 k4 k5 k6); it is ignored (an ideal pinhole is used)", stacklevel=3)
         distortion = [0.0] * 5
     try:
         intrinsics = Intrinsics(float(k[0]), float(k[4]), float(k[2]), float(k[5]), int(message.width),

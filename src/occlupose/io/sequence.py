@@ -67,6 +67,12 @@ def _numbers(value, shape, key: str, path: Path, where: str) -> np.ndarray:
     return array
 
 
+def _distortion(value, path: Path, where: str) -> tuple[float, ...]:
+    """5 (Brown-Conrady: k1 k2 p1 p2 k3) or 8 (rational: ... k4 k5 k6) coefficients, OpenCV's order."""
+    shape = (8,) if isinstance(value, list) and len(value) == 8 else (5,)
+    return tuple(_numbers(value, shape, "distortion", path, where))
+
+
 def _parse_camera(table, index: int, path: Path) -> Camera:
     where = f"[[cameras]] entry {index}"
     if not isinstance(table, dict):
@@ -80,7 +86,7 @@ def _parse_camera(table, index: int, path: Path) -> Camera:
             cy=float(_field(table, "cy", number, path, where)),
             width=_field(table, "width", int, path, where),
             height=_field(table, "height", int, path, where),
-            distortion=tuple(_numbers(table.get("distortion", [0.0] * 5), (5,), "distortion", path, where)),
+            distortion=_distortion(table.get("distortion", [0.0] * 5), path, where),
         )
         transform = _numbers(_field(table, "T_world_camera", list, path, where), (4, 4), "T_world_camera", path, where)
         return Camera(
