@@ -345,6 +345,14 @@ def test_a_bad_frame_is_skipped_and_counted_or_raises_when_strict(walk, tmp_path
         list(MkvReader(path, camera_pose=POSE, strict=True))
 
 
+def test_an_mkv_of_bad_frames_only_is_an_error_not_a_run_of_zero_frames(walk, tmp_path):
+    """Issue 21: every depth packet short: no frame can be decoded, and opening refuses the file with a message
+    (a pass over frames that are all bad, once opened, raises too: DepthRecording._check_some_read)."""
+    units = [depth_units_from_metres(d, 0.001).astype(">u2").tobytes()[:1000] for d in walk[1][:6]]
+    with pytest.raises(MkvError, match="none of the first depth frames could be decoded"):
+        MkvReader(_write_raw(tmp_path / "bad.mkv", units), camera_pose=POSE)
+
+
 def test_a_truncated_file_reads_the_frames_before_the_cut(walk, tmp_path):
     data = walk[2].read_bytes()
     path = tmp_path / "cut.mkv"

@@ -116,7 +116,7 @@ class MkvReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, in one pass over the file (bad frames skipped, see the class)."""
-        cursor = _Cursor(self._track)
+        cursor, read = _Cursor(self._track), 0
         try:
             for index in range(len(self._track)):
                 try:
@@ -124,9 +124,11 @@ class MkvReader(DepthRecording):
                 except SequenceFormatError as exc:
                     self._skip(index, exc)
                     continue
+                read += 1
                 yield Frame(index, float(self.timestamps_s[index]), {self._track.camera.name: depth})
         finally:
             cursor.close()
+        self._check_some_read(read)
 
     def groundtruth(self):
         return None
@@ -268,7 +270,7 @@ class MkvRigReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, one pass over each file (bad frames skipped, see :class:`MkvReader`)."""
-        cursors = [_Cursor(t) for t in self._tracks]
+        cursors, read = [_Cursor(t) for t in self._tracks], 0
         try:
             for index, row in enumerate(self._rows):
                 try:
@@ -276,10 +278,12 @@ class MkvRigReader(DepthRecording):
                 except SequenceFormatError as exc:
                     self._skip(index, exc)
                     continue
+                read += 1
                 yield Frame(index, float(self.timestamps_s[index]), depth)
         finally:
             for cursor in cursors:
                 cursor.close()
+        self._check_some_read(read)
 
     def groundtruth(self):
         return None
