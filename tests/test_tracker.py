@@ -541,6 +541,31 @@ def test_a_person_standing_still_behind_a_counter_from_the_first_frame_is_found(
     assert all(len(f) == 1 and abs(f[0][0] - 3.6) < 0.3 for f in found[30:])  # the person, nothing else
 
 
+def test_a_person_standing_still_far_from_a_noisy_camera_is_found_and_kept():
+    """Issue 19, sixth round (dev varied029: a person idle 6.5 m from a Kinect v1 was not tracked for 5.9 s).
+    At that range the sensor reads in 12 cm steps: the floor's STATIC cells rise about 20 cm and join the
+    still person to the walls, the person's cells spread 1.1 m along the line of sight, and a body that fits
+    explains under half of its pixels within the paper's D = 10 cm. The search leaves out each column's
+    floor noise band, measures the cluster across the line of sight, and the confidence judges depth
+    against the sensor's error at that range: found within 3 s and kept (before: never found)."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+
+    scene = {"name": "far", "duration_s": 4.0, "fps": 10.0, "seed": 3, "room": {"size_m": [9.0, 7.0, 2.6]},
+             "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [8.8, 0.2, 2.0], "look_at_m": [4.0, 3.5, 1.0]}],
+             "furniture": [{"type": "bookshelf", "name": "shelf", "position_m": [0.3, 5.0], "size_m": [0.4, 0.9, 2.0]}],
+             "people": [{"id": 1, "height_m": 1.75, "segments": [
+                 {"motion": "idle", "start_s": 0.0, "position_m": [3.6, 4.6], "yaw_deg": -40.0, "params": {"duration_s": 4.0}}]}]}
+    scenario = parse_scenario(scene, "far")
+    sim = Simulation(scenario)
+    assert np.linalg.norm(np.array([3.6, 4.6, 1.0]) - sim.cameras[0].T_world_camera[:3, 3]) > 6.5
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
+    found = [[p.joints_m[2] for p in tracker.step(sim.render_frame(f).depth_m, f).people] for f in range(40)]
+    assert any(found[:30]) and all(found[30:]), [len(f) for f in found]  # found within 3 s, kept
+    assert all(len(f) == 1 and np.linalg.norm(f[0][:2] - (3.6, 4.6)) < 0.3 for f in found[30:])
+
+
 def test_a_person_standing_still_from_the_first_frame_is_found_and_a_cupboard_is_not():
     """The paper finds people by motion only. A person standing still from the first frame is found
     by the search for still people (a static, person-shaped cluster woken to MOVING) within 3 s and

@@ -320,15 +320,19 @@ class Likelihood:
         return sum(sigma_over_base(roi, base, base_index, segments, radii, moved_parts, self.params)
                    for roi, base in zip(self.rois, bases))
 
-    def agreement(self, segments, radii, active_parts=None) -> float:
+    def agreement(self, segments, radii, active_parts=None, tolerance_m: float = 0.0) -> float:
         """How well one hypothesis ``segments : (P, 2, 3)`` (world metres) explains the observation, in
         [0, 1]: ``1 - sigma / (n * max(1, f_mismatch**2))``, with n the sampled pixels in the union of its
         rendered silhouette (less its pixels without a reading: they cannot tell) and the observed one over the cameras (no pixel costs more than the
-        denominator's share). 1: every pixel matches in depth; 0: nothing does, or nothing to compare."""
+        denominator's share). 1: every pixel matches in depth; 0: nothing does, or nothing to compare.
+        ``tolerance_m``: the depth error the sensor makes there (metres): depth differences are judged
+        against ``max(D_m, tolerance_m)``, so a body a noisy far reading cannot confirm better is not
+        judged worse than the sensor allows (``sigma`` itself keeps the paper's D)."""
         segs = np.asarray(segments, dtype=np.float64)
         if self._judged is None:  # every pixel without a reading cannot tell here: nothing to compare there
             self._judged = tuple(replace(roi, depth_m=np.where(roi.depth_m > 0, roi.depth_m, -1.0)) for roi in self.rois)
-        total = float(sum(sigma(roi, segs[None], radii, active_parts, self.params)[0] for roi in self._judged))
+        params = replace(self.params, D_m=max(self.params.D_m, float(tolerance_m)))
+        total = float(sum(sigma(roi, segs[None], radii, active_parts, params)[0] for roi in self._judged))
         n = sum(int(np.count_nonzero(((render(roi, segs, radii, active_parts) > 0) & (roi.depth_m >= 0)) | roi.silhouette))
                 for roi in self._judged)
         if n == 0:

@@ -42,6 +42,12 @@ def floor_leg_angles(root_z: float, torso_pitch: float, shape: BodyShape, floor_
     return tilt + float(torso_pitch), tilt
 
 
+def nearest_depth_m(cameras, point_world) -> float:
+    """The smallest z-depth (m) of ``point_world : (3,)`` over the cameras it is in front of; 0 when none."""
+    depths = [float(c.camera_from_world(point_world)[2]) for c in cameras]
+    return min((d for d in depths if d > 0), default=0.0)
+
+
 def label_points(cameras, depth_m: dict, masks: dict, label_id: int) -> np.ndarray:
     """``(n, 3)`` world metres: the label's measured pixels back-projected, over all cameras."""
     points = [np.empty((0, 3))]
@@ -161,8 +167,10 @@ class PersonTracker:
             self.pose = np.array(estimate.mean)
             if self.config.hidden_legs_on_floor:
                 self._rest_hidden_legs(searched)
+            # judged against the sensor's own depth error at the person's range (a far Kinect v1 reads in 12 cm steps)
+            tolerance = float(grid.config.observation.error_m(nearest_depth_m(grid.cameras, self.pose[:3])))
             self.confidence = likelihood.agreement(forward_kinematics(self.pose[None], self.shape).segments[0],
-                                                   self.shape.radii(), state.visible)
+                                                   self.shape.radii(), state.visible, tolerance)
             # our addition (lifecycle.recovery): facing away from where it walks, or explaining its
             # pixels poorly: start again
             if self.recovery.wrong(float(self.pose[YAW]), self.heading, self.confidence):

@@ -105,6 +105,18 @@ def _hidden_below(mine: np.ndarray, where: tuple, visible: np.ndarray) -> bool:
     return below.size > 0 and np.count_nonzero(below) <= 0.5 * below.size
 
 
+def _fits_a_person(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray, spread_m: float) -> bool:
+    """Whether a cluster of cells ``(n, 3)`` (indices from the corner ``lo``, metres) is no wider than a
+    person with arms out: at most STILL_SIDE_M across the line of sight from ``eye`` (x, y), and along
+    it STILL_SIDE_M plus twice ``spread_m``, how far a still surface's cells spread each way along the
+    line of sight at that range (a person 6.5 m from a Kinect v1 spans about 1.1 m along it)."""
+    xy = lo[:2] + (cells[:, :2] + 0.5) * res
+    view = xy.mean(axis=0) - eye
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    along, across = xy @ view, xy @ np.array([-view[1], view[0]])
+    return float(np.ptp(across)) + res <= STILL_SIDE_M and float(np.ptp(along)) + res <= STILL_SIDE_M + 2 * spread_m
+
+
 def has_head(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray) -> bool:
     """Whether a cluster of cells ``(n, 3)`` (indices from the corner ``lo``, metres) has a head: its
     top STILL_HEAD_M is at most STILL_HEAD_RATIO as wide as its widest layer. Widths are measured
@@ -138,6 +150,7 @@ class StillPeople:
         self.seeds: list = []
         self.not_people: dict[int, float] = {}
         self.rejected: list[np.ndarray] = []
+        self._lift = None
 
     def holds_back(self, label_id: int, timestamp_s: float) -> bool:
         """Whether a label is not (yet) to be taken for a person: a woken cluster a body did not
@@ -169,6 +182,13 @@ class StillPeople:
         # and the space hidden behind a person standing still would join them to the wall behind
         static = (np.asarray(grid.state)[:, :, k_lo:k_hi] == STATIC) & np.asarray(grid.seen)[:, :, k_lo:k_hi]
         visible = np.asarray(grid.visibility)[:, :, k_lo:k_hi] == VISIBLE
+        # far from the camera the floor's STATIC cells rise with the sensor's noise (a slab that joins everyone
+        # standing on it to the walls): each column leaves out the cells its floor's noise band may reach
+        if self._lift is None or self._lift[0] is not grid:
+            self._lift = (grid, self.floor_lift(grid))  # the cameras do not move
+        lift = self._lift[1]
+        bottoms = origin[2] + np.arange(k_lo, k_hi) * res - self.floor_z_m
+        static &= bottoms[None, None, :] >= STILL_FLOOR_GAP_M + lift[:, :, None]
         for label in labels.labels:  # a person's label, or one big enough to become one: theirs
             if label.id not in people and label.n_cells < self.min_person_cells:
                 continue  # a small label (a still person's hand moving) joins the woken cluster
@@ -186,11 +206,14 @@ class StillPeople:
                 continue
             lo = origin + np.array([where[0].start, where[1].start, where[2].start + k_lo]) * res
             hi = origin + np.array([where[0].stop, where[1].stop, where[2].stop + k_lo]) * res
-            bottom, top, sides = lo[2] - self.floor_z_m, hi[2] - self.floor_z_m, hi[:2] - lo[:2]
-            if not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res or sides.max() > STILL_SIDE_M:
+            bottom, top = lo[2] - self.floor_z_m, hi[2] - self.floor_z_m
+            if not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res:
                 continue
             mine = components[where] == index
-            if bottom > STILL_BOTTOM_M and not _hidden_below(mine, where, visible):
+            centre_cell = tuple(min(int((0.5 * (lo[k] + hi[k]) - origin[k]) / res), box.shape[k] - 1) for k in (0, 1))
+            if not _fits_a_person(np.argwhere(mine), lo, res, eye, self.spread_m(grid, 0.5 * (lo[:2] + hi[:2]))):
+                continue
+            if bottom > STILL_BOTTOM_M + lift[centre_cell] and not _hidden_below(mine, where, visible):
                 continue  # it floats over space the cameras see: not standing or seated there
             if not has_head(np.argwhere(mine), lo, res, eye):
                 continue
@@ -203,6 +226,37 @@ class StillPeople:
             self.seeds.append((centre, timestamp_s))
             woken += 1
         return woken
+
+    def floor_lift(self, grid) -> np.ndarray:
+        """``(nx, ny)`` metres: how high above the floor the STATIC cells of the floor may reach in each
+        column, the grid's occupied evidence spreading along the ray by the sensor's noise
+        (:meth:`~occlupose.grid.ObservationParams.reach_m`) times the ray's slope down to it, for the
+        camera that sees the column's floor best (the lowest; 0 where none sees it)."""
+        box = grid.box
+        res, origin = box.resolution_m, np.asarray(box.min_m)
+        xs, ys = (origin[k] + (np.arange(box.shape[k]) + 0.5) * res for k in (0, 1))
+        floor = np.stack(np.broadcast_arrays(xs[:, None], ys[None, :], np.full((1, 1), self.floor_z_m)), axis=-1)
+        best = np.full(box.shape[:2], np.inf)
+        for camera in grid.cameras:
+            uv, z = camera.project(floor)
+            k = camera.intrinsics
+            seen = np.isfinite(uv).all(axis=-1) & (z > 0) & (uv[..., 0] >= -0.5) & (uv[..., 1] >= -0.5) & \
+                (uv[..., 0] < k.width - 0.5) & (uv[..., 1] < k.height - 0.5)
+            eye = camera.T_world_camera[:3, 3]
+            distance = np.linalg.norm(floor - eye, axis=-1)
+            slope = (eye[2] - self.floor_z_m) / np.maximum(distance, 1e-6)
+            lift = grid.config.observation.reach_m(np.where(seen, z, 0.0), res) * np.clip(slope, 0.0, 1.0)
+            best = np.where(seen, np.minimum(best, lift), best)
+        return np.where(np.isfinite(best), best, 0.0)
+
+    def spread_m(self, grid, xy) -> float:
+        """How far (m, horizontally) a still surface at ``xy`` spreads along the line of sight of the
+        nearest camera: its occupied evidence's reach at that range (see :meth:`floor_lift`)."""
+        eyes = np.array([c.T_world_camera[:3, 3] for c in grid.cameras])
+        horizontal = np.linalg.norm(eyes[:, :2] - np.asarray(xy)[None], axis=1)
+        nearest = int(np.argmin(horizontal))
+        distance = float(np.hypot(horizontal[nearest], eyes[nearest, 2] - self.floor_z_m - 1.0))  # to a torso
+        return float(grid.config.observation.reach_m(distance, grid.box.resolution_m)) * horizontal[nearest] / max(distance, 1e-6)
 
     def claim(self, person, label: Label, timestamp_s: float) -> None:
         """A person just formed on a woken cluster is on probation (:meth:`judge`)."""
