@@ -89,6 +89,12 @@ def test_the_real_recording_sees_no_floor_and_says_so(tmp_path, capsys):
     assert "device: serial 001514394512, depth mode NFOV_UNBINNED, sync STANDALONE" in out
     assert main(["track", str(REAL), "--out", str(tmp_path / "poses.jsonl"), "--quiet"]) == 2
     assert "tracking needs the camera's pose, and it is unknown" in capsys.readouterr().err
+    # nor is a pose nobody knows stored in a sequence folder; with one given, it is
+    assert main(["record", f"replay:{REAL}", str(tmp_path / "rec")]) == 2
+    assert "recording needs the camera's pose, and it is unknown" in capsys.readouterr().err
+    assert main(["record", f"replay:{REAL}", str(tmp_path / "rec"), "--camera-pose", "0,0,1.2,0,30,0"]) == 0
+    np.testing.assert_allclose(open_recording(tmp_path / "rec").cameras[0].T_world_camera,
+                               CameraPose(0, 0, 1.2, 0, 30, 0).T_world_camera(), atol=1e-6)
 
 
 @needs_real

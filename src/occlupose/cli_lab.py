@@ -72,6 +72,7 @@ def _cmd_record(args) -> int:
     source = open_live_source(args.source, camera_pose=args.camera_pose)
     if getattr(source, "placement", None):
         print(f"camera pose {source.placement}")
+    require_camera_pose(source, "recording")  # a sequence folder must not store a pose nobody knows
     print(f"recording {args.source} into {args.out_dir}" + (f" for {args.seconds:g} s" if args.seconds else "") + "; Ctrl-C stops")
     written, report = record(source, args.out_dir, seconds=args.seconds)
     print(f"{written} frames written to {args.out_dir} ({report.dropped} dropped); replay it with "
@@ -165,7 +166,8 @@ def add_lab_commands(sub) -> None:
     rec.add_argument("out_dir", metavar="OUT_DIR", help="new or empty folder")
     rec.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C or the source ends)")
     rec.add_argument("--camera-pose", type=_camera_pose, default=None, metavar="X,Y,Z,YAW,PITCH,ROLL",
-                     help="realsense: the camera's world pose (default: fitted to the floor in the first frame)")
+                     help="realsense, or a replayed bag or .mkv: the camera's world pose (default: fitted to the floor in "
+                          "the first frame)")
     rec.set_defaults(func=_cmd_record)
     exporter = sub.add_parser("export", help="convert poses.jsonl (from `occlupose track`) to CSV, BVH (one skeleton per "
                                            "person, Y up, metres: e.g. Blender) or C3D (points in mm, needs occlupose[c3d])")
