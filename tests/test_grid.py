@@ -459,9 +459,9 @@ def test_wake_turns_static_cells_moving_and_leaves_empty_ones():
 
 @pytest.mark.parametrize("wall_m", [2.0, 4.0, 6.5])
 def test_the_reach_of_a_surfaces_static_cells_is_what_the_observation_params_say(wall_m):
-    """Issue 19: ``ObservationParams.reach_m`` (used to tell how far a still surface's STATIC cells spread
-    along the ray: the floor's slab far from the camera, a far person's depth) matches the kernel: the
-    cells on the optical axis in front of a wall at ``wall_m`` are STATIC from about ``wall_m - reach``."""
+    """Issue 19: ``ObservationParams.band_m`` (how far a still surface's STATIC cells spread along the ray:
+    the floor's slab far from the camera) matches the kernel: the cells on the optical axis in front of
+    a wall at ``wall_m`` are STATIC from ``wall_m - band`` (within a cell)."""
     box = GridBox((0.5, -0.1, 0.9), (8.0, 0.1, 1.1), 0.05)
     grid = OccupancyGrid(box, [facing_x()], GridConfig())
     depth = np.full(SMALL.shape, wall_m, dtype=np.float32)
@@ -470,7 +470,7 @@ def test_the_reach_of_a_surfaces_static_cells_is_what_the_observation_params_say
     xs = box.min_m[0] + (np.arange(box.shape[0]) + 0.5) * box.resolution_m
     column = np.asarray(grid.state)[:, box.shape[1] // 2, box.shape[2] // 2]
     nearest = xs[np.flatnonzero((column == STATIC) & (xs < wall_m))].min()
-    reach = float(ObservationParams().reach_m(wall_m, box.resolution_m))
-    noise = float(ObservationParams().error_m(wall_m))
-    assert reach - noise - 0.05 <= wall_m - nearest <= reach + 0.05, (wall_m - nearest, reach, noise)
+    band = float(ObservationParams().band_m(wall_m, box.resolution_m))  # a noise-free wall: the band alone
+    assert abs((wall_m - nearest) - band) <= 0.05, (wall_m - nearest, band)
+    assert ObservationParams().reach_m(wall_m, box.resolution_m) > band  # the reading's noise on top
     assert ObservationParams().error_m(6.5) == pytest.approx(2 * (0.0012 + 0.0019 * 6.1 ** 2) + 0.5 * 2.85e-3 * 6.5 ** 2)

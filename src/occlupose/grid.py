@@ -166,6 +166,14 @@ class ObservationParams:
         sigma = self.noise_a_m + self.noise_b_per_m * (d - self.noise_z0_m) ** 2
         return self.noise_sigmas * sigma + 0.5 * self.quantisation_per_m * d * d
 
+    def band_m(self, depth_m, resolution_m: float) -> np.ndarray:
+        """How far (m of z-depth) from a reading at ``depth_m`` along the ray the cells take it as
+        occupied: the occupied band and half the ramp after it (where f has fallen halfway to
+        f_free). What a still surface's STATIC cells span on each side of it; :meth:`reach_m` adds
+        the reading's own noise."""
+        return self.reach_m(depth_m, resolution_m) - self.noise_sigmas * (
+            self.noise_a_m + self.noise_b_per_m * (np.asarray(depth_m, dtype=np.float64) - self.noise_z0_m) ** 2)
+
     def reach_m(self, depth_m, resolution_m: float) -> np.ndarray:
         """How far (m of z-depth) from a surface at ``depth_m`` along the ray its occupied evidence
         reaches: the reading's noise (``noise_sigmas`` sigma) plus the occupied band and half the ramp

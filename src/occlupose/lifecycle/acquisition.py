@@ -34,6 +34,8 @@ STILL_FLOOR_GAP_M, STILL_BOTTOM_M, STILL_TOP_M, STILL_SIDE_M, STILL_AGREEMENT = 
 #: is 0.15-0.16 m broad and the shoulders 0.36-0.41 m (adults), about 0.6 with a cell added on each
 #: side; a cupboard, a shelf or an armchair's back is as wide at the top as below (1). Halfway: 0.8.
 STILL_HEAD_M, STILL_HEAD_RATIO = 0.2, 0.8
+#: A person's own extent along the line of sight (m): a torso's depth with the arms in front.
+STILL_DEPTH_M = 0.5
 
 
 # ------------------------------------------------------------------ a label's recent frames
@@ -108,13 +110,15 @@ def _hidden_below(mine: np.ndarray, where: tuple, visible: np.ndarray) -> bool:
 def _fits_a_person(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray, spread_m: float) -> bool:
     """Whether a cluster of cells ``(n, 3)`` (indices from the corner ``lo``, metres) is no wider than a
     person with arms out: at most STILL_SIDE_M across the line of sight from ``eye`` (x, y), and along
-    it STILL_SIDE_M plus twice ``spread_m``, how far a still surface's cells spread each way along the
-    line of sight at that range (a person 6.5 m from a Kinect v1 spans about 1.1 m along it)."""
+    it STILL_SIDE_M, or a person's own depth (STILL_DEPTH_M, arms in front) plus twice ``spread_m``,
+    how far a still surface's cells spread each way along the line of sight at that range, where that
+    is more (a person 6.5 m from a Kinect v1 spans about 1.1 m along it)."""
     xy = lo[:2] + (cells[:, :2] + 0.5) * res
     view = xy.mean(axis=0) - eye
     view /= max(float(np.linalg.norm(view)), 1e-9)
     along, across = xy @ view, xy @ np.array([-view[1], view[0]])
-    return float(np.ptp(across)) + res <= STILL_SIDE_M and float(np.ptp(along)) + res <= STILL_SIDE_M + 2 * spread_m
+    deep = max(STILL_SIDE_M, STILL_DEPTH_M + 2 * spread_m)
+    return float(np.ptp(across)) + res <= STILL_SIDE_M and float(np.ptp(along)) + res <= deep
 
 
 def has_head(cells: np.ndarray, lo: np.ndarray, res: float, eye: np.ndarray) -> bool:
@@ -183,12 +187,13 @@ class StillPeople:
         static = (np.asarray(grid.state)[:, :, k_lo:k_hi] == STATIC) & np.asarray(grid.seen)[:, :, k_lo:k_hi]
         visible = np.asarray(grid.visibility)[:, :, k_lo:k_hi] == VISIBLE
         # far from the camera the floor's STATIC cells rise with the sensor's noise (a slab that joins everyone
-        # standing on it to the walls): each column leaves out the cells its floor's noise band may reach
+        # standing on it to the walls): each column leaves out the cells mostly inside its floor's noise band, and
+        # (k_lo) at least the lowest STILL_FLOOR_GAP_M (near the camera the band is thinner than that)
         if self._lift is None or self._lift[0] is not grid:
             self._lift = (grid, self.floor_lift(grid))  # the cameras do not move
         lift = self._lift[1]
         bottoms = origin[2] + np.arange(k_lo, k_hi) * res - self.floor_z_m
-        static &= bottoms[None, None, :] >= STILL_FLOOR_GAP_M + lift[:, :, None]
+        static &= bottoms[None, None, :] + 0.5 * res >= lift[:, :, None]  # a cell mostly in the band is the floor's
         for label in labels.labels:  # a person's label, or one big enough to become one: theirs
             if label.id not in people and label.n_cells < self.min_person_cells:
                 continue  # a small label (a still person's hand moving) joins the woken cluster
@@ -213,7 +218,8 @@ class StillPeople:
             centre_cell = tuple(min(int((0.5 * (lo[k] + hi[k]) - origin[k]) / res), box.shape[k] - 1) for k in (0, 1))
             if not _fits_a_person(np.argwhere(mine), lo, res, eye, self.spread_m(grid, 0.5 * (lo[:2] + hi[:2]))):
                 continue
-            if bottom > STILL_BOTTOM_M + lift[centre_cell] and not _hidden_below(mine, where, visible):
+            if bottom > STILL_BOTTOM_M + max(0.0, lift[centre_cell] - STILL_FLOOR_GAP_M) and \
+                    not _hidden_below(mine, where, visible):
                 continue  # it floats over space the cameras see: not standing or seated there
             if not has_head(np.argwhere(mine), lo, res, eye):
                 continue
@@ -245,7 +251,7 @@ class StillPeople:
             eye = camera.T_world_camera[:3, 3]
             distance = np.linalg.norm(floor - eye, axis=-1)
             slope = (eye[2] - self.floor_z_m) / np.maximum(distance, 1e-6)
-            lift = grid.config.observation.reach_m(np.where(seen, z, 0.0), res) * np.clip(slope, 0.0, 1.0)
+            lift = grid.config.observation.band_m(np.where(seen, z, 0.0), res) * np.clip(slope, 0.0, 1.0)
             best = np.where(seen, np.minimum(best, lift), best)
         return np.where(np.isfinite(best), best, 0.0)
 
