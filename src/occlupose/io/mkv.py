@@ -24,6 +24,7 @@ import logging
 import tomllib
 import warnings
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -116,19 +117,14 @@ class MkvReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, in one pass over the file (bad frames skipped, see the class)."""
-        cursor, read = _Cursor(self._track), 0
+        cursor = _Cursor(self._track)
+
+        def read(index):
+            return Frame(index, float(self.timestamps_s[index]), {self._track.camera.name: cursor.depth(index)})
         try:
-            for index in range(len(self._track)):
-                try:
-                    depth = cursor.depth(index)
-                except SequenceFormatError as exc:
-                    self._skip(index, exc)
-                    continue
-                read += 1
-                yield Frame(index, float(self.timestamps_s[index]), {self._track.camera.name: depth})
+            yield from self._counted((index, partial(read, index)) for index in range(len(self._track)))
         finally:
             cursor.close()
-        self._check_some_read(read)
 
     def groundtruth(self):
         return None
@@ -270,20 +266,16 @@ class MkvRigReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, one pass over each file (bad frames skipped, see :class:`MkvReader`)."""
-        cursors, read = [_Cursor(t) for t in self._tracks], 0
+        cursors = [_Cursor(t) for t in self._tracks]
+
+        def read(index, row):
+            depth = {t.camera.name: c.depth(int(i)) for t, c, i in zip(self._tracks, cursors, row)}
+            return Frame(index, float(self.timestamps_s[index]), depth)
         try:
-            for index, row in enumerate(self._rows):
-                try:
-                    depth = {t.camera.name: c.depth(int(i)) for t, c, i in zip(self._tracks, cursors, row)}
-                except SequenceFormatError as exc:
-                    self._skip(index, exc)
-                    continue
-                read += 1
-                yield Frame(index, float(self.timestamps_s[index]), depth)
+            yield from self._counted((index, partial(read, index, row)) for index, row in enumerate(self._rows))
         finally:
             for cursor in cursors:
                 cursor.close()
-        self._check_some_read(read)
 
     def groundtruth(self):
         return None

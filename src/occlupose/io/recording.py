@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -110,10 +111,16 @@ class DepthRecording:
         return Frame(index, float(self.timestamps_s[index]), depth)
 
     def __iter__(self):
+        return self._counted((index, partial(self.frame, index)) for index in range(self.info.frame_count))
+
+    def _counted(self, attempts):
+        """The frames of one pass: ``attempts`` yields ``(index, read)``, ``read()`` returning the
+        :class:`Frame` or raising :class:`SequenceFormatError`; a bad frame is skipped and counted
+        (:meth:`_skip`), and a pass whose every frame was bad raises at its end."""
         read = 0
-        for index in range(self.info.frame_count):
+        for index, attempt in attempts:
             try:
-                frame = self.frame(index)
+                frame = attempt()
             except SequenceFormatError as exc:
                 self._skip(index, exc)
                 continue

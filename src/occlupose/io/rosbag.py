@@ -15,6 +15,7 @@ else from the floor (:func:`place_camera`). ``rosbags`` is imported only here, w
 from __future__ import annotations
 
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -242,16 +243,8 @@ class RosbagReader(DepthRecording):
 
     def __iter__(self):
         """Frames in order, in one pass over the bag (bad images skipped, see the class)."""
-        messages, read = self._bag.messages(connections=self._connections), 0
-        for index, (_, _, raw) in enumerate(messages):
-            try:
-                frame = self._decode(index, raw)
-            except SequenceFormatError as exc:
-                self._skip(index, exc)
-                continue
-            read += 1
-            yield frame
-        self._check_some_read(read)
+        messages = self._bag.messages(connections=self._connections)
+        return self._counted((index, partial(self._decode, index, raw)) for index, (_, _, raw) in enumerate(messages))
 
     def groundtruth(self):
         return None
