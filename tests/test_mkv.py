@@ -209,8 +209,11 @@ def test_an_mkv_of_a_rational_lens_can_be_tracked(walk, tmp_path):
     assert reader.cameras[0].intrinsics.is_rational
     box = grid_box_from_depth(reader.cameras, reader.frame(0).depth_m)
     tracker = Tracker(reader.cameras, box, TrackerConfig(n_particles=20, n_layers=1), seed=0, fps=reader.info.fps)
-    for frame in reader:
-        tracker.step(frame.depth_m, frame.index, frame.timestamp_s)
+    steps = [tracker.step(frame.depth_m, frame.index, frame.timestamp_s) for frame in reader]
+    assert len(steps) == 3 and not reader.skipped
+    k = reader.cameras[0].intrinsics.distortion  # the grid projects with the lens's k4-k6, not a pinhole's
+    np.testing.assert_array_equal(tracker.segmenter.grid._cams[0, 21:24], k[5:8])
+    assert np.any(tracker.segmenter.grid._cams[0, 21:24] != 0)
 
 
 def test_gray16le_of_another_codec_reads_the_same(walk, tmp_path):

@@ -519,49 +519,48 @@ def _still_scene(with_person: bool, with_cupboard: bool, stand: bool = False):
     return Simulation(scenario), GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
 
 
+def _track_scene(scene: dict, joint: int, frames: int = 40):
+    """Simulate the scenario ``scene`` and track it (OURS, 40 particles x 2 layers, seed 3): the simulation,
+    and per frame the tracked people's joint ``joint`` (world metres)."""
+    from occlupose.sim.scenario import parse_scenario
+    from occlupose.sim.simulate import Simulation
+
+    scenario = parse_scenario(scene, scene["name"])
+    sim = Simulation(scenario)
+    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
+    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=scenario.fps)
+    return sim, [[p.joints_m[joint] for p in tracker.step(sim.render_frame(f).depth_m, f).people] for f in range(frames)]
+
+
 def test_a_person_standing_still_behind_a_counter_from_the_first_frame_is_found():
     """Issue 19: the search for still people took only clusters that reach the floor. A person standing
     still a step behind a kitchen counter (legs hidden: their cluster stops at the counter's top) is
     found within 3 s: what is under a cluster may be hidden from the cameras; and the never-seen space
     behind the counter and the person is no longer static cells that join them into one cluster."""
-    from occlupose.sim.scenario import parse_scenario
-    from occlupose.sim.simulate import Simulation
-
     scene = {"name": "still", "duration_s": 4.0, "fps": 10.0, "seed": 3, "room": {"size_m": [6.0, 5.0, 2.8]},
              "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [3.0, 0.25, 1.9], "look_at_m": [3.0, 3.4, 0.8]}],
              "furniture": [{"type": "counter", "name": "counter", "position_m": [3.6, 2.55], "size_m": [1.6, 0.6, 0.95]}],
              "people": [{"id": 1, "height_m": 1.75, "segments": [
                  {"motion": "idle", "start_s": 0.0, "position_m": [3.6, 3.2], "yaw_deg": -90.0, "params": {"duration_s": 4.0}}]}]}
-    scenario = parse_scenario(scene, "still")
-    sim = Simulation(scenario)
-    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
-    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
-    found = [[p.joints_m[0] for p in tracker.step(sim.render_frame(f).depth_m, f).people] for f in range(40)]
+    _, found = _track_scene(scene, joint=0)
     assert any(found[:30]) and all(found[30:]), [len(f) for f in found]  # found within 3 s, kept
     assert all(len(f) == 1 and abs(f[0][0] - 3.6) < 0.3 for f in found[30:])  # the person, nothing else
 
 
 def test_a_person_standing_still_far_from_a_noisy_camera_is_found_and_kept():
     """Issue 19, sixth round (dev varied029: a person idle 6.5 m from a Kinect v1 was not tracked for 5.9 s).
-    At that range the sensor reads in 12 cm steps: the floor's STATIC cells rise about 20 cm and join the
+    At that range the sensor reads in 12 cm steps: the floor's STATIC cells rise about 14 cm and join the
     still person to the walls, the person's cells spread 1.1 m along the line of sight, and a body that fits
     explains under half of its pixels within the paper's D = 10 cm. The search leaves out each column's
     floor noise band, measures the cluster across the line of sight, and the confidence judges depth
     against the sensor's error at that range: found within 3 s and kept (before: never found)."""
-    from occlupose.sim.scenario import parse_scenario
-    from occlupose.sim.simulate import Simulation
-
     scene = {"name": "far", "duration_s": 4.0, "fps": 10.0, "seed": 3, "room": {"size_m": [9.0, 7.0, 2.6]},
              "cameras": [{"name": "kinect", "sensor": "kinect_v1", "position_m": [8.8, 0.2, 2.0], "look_at_m": [4.0, 3.5, 1.0]}],
              "furniture": [{"type": "bookshelf", "name": "shelf", "position_m": [0.3, 5.0], "size_m": [0.4, 0.9, 2.0]}],
              "people": [{"id": 1, "height_m": 1.75, "segments": [
                  {"motion": "idle", "start_s": 0.0, "position_m": [3.6, 4.6], "yaw_deg": -40.0, "params": {"duration_s": 4.0}}]}]}
-    scenario = parse_scenario(scene, "far")
-    sim = Simulation(scenario)
+    sim, found = _track_scene(scene, joint=2)
     assert np.linalg.norm(np.array([3.6, 4.6, 1.0]) - sim.cameras[0].T_world_camera[:3, 3]) > 6.5
-    box = GridBox((0.0, 0.0, 0.0), scenario.room_size_m, scenario.grid_resolution_m)
-    tracker = Tracker(sim.cameras, box, TrackerConfig(n_particles=40, n_layers=2), seed=3, fps=10.0)
-    found = [[p.joints_m[2] for p in tracker.step(sim.render_frame(f).depth_m, f).people] for f in range(40)]
     assert any(found[:30]) and all(found[30:]), [len(f) for f in found]  # found within 3 s, kept
     assert all(len(f) == 1 and np.linalg.norm(f[0][:2] - (3.6, 4.6)) < 0.3 for f in found[30:])
 

@@ -25,17 +25,17 @@ def _cmd_info(args) -> int:
     reader = recording_from_args(args)
     info = reader.info
     print(f"{args.sequence}: {info.frame_count} frames at {info.fps:g} fps ({type(reader).__name__})")
+    placement = getattr(reader, "placement", None)  # a bag's, an MKV's: given, from the floor, or unknown
     for camera in info.cameras:
         k = camera.intrinsics
-        placement = getattr(reader, "placement", None)
         where = "at an unknown place" if placement is not None and not placement.known else \
             f"at {camera.T_world_camera[:3, 3].round(3).tolist()} m"
         print(f"  camera {camera.name}: {k.width}x{k.height}, fx {k.fx:g} fy {k.fy:g} cx {k.cx:g} cy {k.cy:g}, "
               f"depth scale {camera.depth_scale:g} m, {where}")
     if info.grid is not None:
         print(f"  grid: {info.grid.min_m} .. {info.grid.max_m} m at {info.grid.resolution_m} m ({info.grid.n_cells:,} cells)")
-    if getattr(reader, "placement", None):
-        print(f"  camera pose {reader.placement}")
+    if placement is not None:
+        print(f"  camera pose {placement}")
     device = getattr(reader, "device", None)  # an MKV's
     if device is not None:
         print(f"  device: serial {device.serial or 'unknown'}, depth mode {device.depth_mode or 'unknown'}, "

@@ -159,32 +159,31 @@ class ObservationParams:
             if getattr(self, name) < 0:
                 raise ValueError(f"Expected {name} >= 0, got {getattr(self, name)!r}")
 
+    def _sigma_m(self, depth_m) -> np.ndarray:
+        """The sensor noise's standard deviation at ``depth_m`` (m), as the kernel computes it."""
+        d = np.asarray(depth_m, dtype=np.float64)
+        return self.noise_a_m + self.noise_b_per_m * (d - self.noise_z0_m) ** 2
+
     def error_m(self, depth_m) -> np.ndarray:
         """The depth error a reading at ``depth_m`` may have (m): ``noise_sigmas`` sigma plus half a
         quantisation step, the part of the kernel's band that is the sensor's, not the grid's."""
         d = np.asarray(depth_m, dtype=np.float64)
-        sigma = self.noise_a_m + self.noise_b_per_m * (d - self.noise_z0_m) ** 2
-        return self.noise_sigmas * sigma + 0.5 * self.quantisation_per_m * d * d
+        return self.noise_sigmas * self._sigma_m(d) + 0.5 * self.quantisation_per_m * d * d
 
     def band_m(self, depth_m, resolution_m: float) -> np.ndarray:
         """How far (m of z-depth) from a reading at ``depth_m`` along the ray the cells take it as
-        occupied: the occupied band and half the ramp after it (where f has fallen halfway to
-        f_free). What a still surface's STATIC cells span on each side of it; :meth:`reach_m` adds
-        the reading's own noise."""
-        return self.reach_m(depth_m, resolution_m) - self.noise_sigmas * (
-            self.noise_a_m + self.noise_b_per_m * (np.asarray(depth_m, dtype=np.float64) - self.noise_z0_m) ** 2)
-
-    def reach_m(self, depth_m, resolution_m: float) -> np.ndarray:
-        """How far (m of z-depth) from a surface at ``depth_m`` along the ray its occupied evidence
-        reaches: the reading's noise (``noise_sigmas`` sigma) plus the occupied band and half the ramp
-        after it (where f has fallen halfway to f_free). The kernel's own tau and ramp, so a still
-        surface's STATIC cells spread by up to this much towards and away from the camera."""
+        occupied: the kernel's occupied band ``tau`` and half the ramp after it (where f has fallen
+        halfway to f_free). What a still surface's STATIC cells span on each side of it."""
         d = np.asarray(depth_m, dtype=np.float64)
-        sigma = self.noise_a_m + self.noise_b_per_m * (d - self.noise_z0_m) ** 2
-        step = self.quantisation_per_m * d * d
+        sigma, step = self._sigma_m(d), self.quantisation_per_m * d * d
         tau = self.band_cells * resolution_m + self.noise_sigmas * sigma + 0.5 * step
         ramp = max(self.ramp_cells * resolution_m, 1e-6) + self.ramp_sigmas * sigma + step
-        return self.noise_sigmas * sigma + tau + 0.5 * ramp
+        return tau + 0.5 * ramp
+
+    def reach_m(self, depth_m, resolution_m: float) -> np.ndarray:
+        """:meth:`band_m` plus the reading's own noise (``noise_sigmas`` sigma): how far from the true
+        surface its occupied evidence may reach, towards and away from the camera."""
+        return self.band_m(depth_m, resolution_m) + self.noise_sigmas * self._sigma_m(depth_m)
 
     def as_array(self, resolution_m: float) -> np.ndarray:
         """Packed for the kernel: f_occ, f_free, f_unk, band (m), ramp (m), sigmas, a, b, z0, ramp sigmas, quantisation."""

@@ -30,7 +30,6 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera, Intrinsics
-from ..errors import SequenceFormatError
 from .k4a import (DEPTH_MODES, DEPTH_SCALE, DepthMode, MkvDevice, MkvError, depth_intrinsics, intrinsics_from_k4a,
                   k4a_from_intrinsics, write_mkv)
 from .mkv_track import _Cursor, _DepthTrack
@@ -102,12 +101,10 @@ class MkvReader(DepthRecording):
         self.info = SequenceInfo(self._track.fps, len(self._track), (camera,), None)
 
     def _first_depth(self) -> np.ndarray:
-        for index in range(min(len(self._track), 30)):
-            try:
-                return self._track.read(index)
-            except SequenceFormatError:
-                continue
-        raise MkvError(f"{self.folder}: none of the first depth frames could be decoded")
+        depth = self._first_readable(self._track.read, len(self._track))
+        if depth is None:
+            raise MkvError(f"{self.folder}: none of the first depth frames could be decoded")
+        return depth
 
     def frame(self, index: int) -> Frame:
         """Read frame ``index``; raises :class:`DepthImageError` when it is not a readable depth image."""

@@ -128,6 +128,17 @@ class DepthRecording:
             yield frame
         self._check_some_read(read)
 
+    @staticmethod
+    def _first_readable(read, count: int, limit: int = 30):
+        """``read(i)`` for the first ``i`` of the first ``limit`` of ``count`` frames that does not raise
+        :class:`SequenceFormatError` (what a reader places its camera by), or None when none can be read."""
+        for index in range(min(count, limit)):
+            try:
+                return read(index)
+            except SequenceFormatError:
+                continue
+        return None
+
     def _check_some_read(self, read: int) -> None:
         """After a pass: raise when frames were expected and every one was bad (a recording of nothing)."""
         if read == 0 and self.skipped:

@@ -218,12 +218,10 @@ class RosbagReader(DepthRecording):
         self.timestamps_s = _times_s(np.array(stamps, dtype=np.int64), self._logged_ns, self.folder)
 
     def _first_depth(self) -> np.ndarray:
-        for index in range(min(len(self._logged_ns), 30)):
-            try:
-                return self.frame(index).depth_m[_camera_name(self.topic)]
-            except SequenceFormatError:
-                continue
-        raise RosbagError(f"{self.folder}: none of the first images of {self.topic} could be decoded as depth")
+        depth = self._first_readable(lambda i: self.frame(i).depth_m[_camera_name(self.topic)], len(self._logged_ns))
+        if depth is None:
+            raise RosbagError(f"{self.folder}: none of the first images of {self.topic} could be decoded as depth")
+        return depth
 
     def _decode(self, index: int, raw) -> Frame:
         message = self._bag.deserialize(raw, _IMAGE)

@@ -215,15 +215,15 @@ class StillPeople:
             if not STILL_TOP_M <= top <= MAX_HEIGHT_M + 1.5 * res:
                 continue
             mine = components[where] == index
-            centre_cell = tuple(min(int((0.5 * (lo[k] + hi[k]) - origin[k]) / res), box.shape[k] - 1) for k in (0, 1))
-            if not _fits_a_person(np.argwhere(mine), lo, res, eye, self.spread_m(grid, 0.5 * (lo[:2] + hi[:2]))):
+            cells, centre = np.argwhere(mine), 0.5 * (lo[:2] + hi[:2])
+            if not _fits_a_person(cells, lo, res, eye, self.spread_m(grid, centre)):
                 continue
-            if bottom > STILL_BOTTOM_M + max(0.0, lift[centre_cell] - STILL_FLOOR_GAP_M) and \
+            column = tuple(min(int((centre[k] - origin[k]) / res), box.shape[k] - 1) for k in (0, 1))
+            if bottom > STILL_BOTTOM_M + max(0.0, lift[column] - STILL_FLOOR_GAP_M) and \
                     not _hidden_below(mine, where, visible):
                 continue  # it floats over space the cameras see: not standing or seated there
-            if not has_head(np.argwhere(mine), lo, res, eye):
+            if not has_head(cells, lo, res, eye):
                 continue
-            centre = 0.5 * (lo[:2] + hi[:2])
             if any(np.linalg.norm(centre - spot) < 0.5 for spot in self.rejected):
                 continue
             cells = np.zeros(box.shape, dtype=bool)
@@ -235,9 +235,9 @@ class StillPeople:
 
     def floor_lift(self, grid) -> np.ndarray:
         """``(nx, ny)`` metres: how high above the floor the STATIC cells of the floor may reach in each
-        column, the grid's occupied evidence spreading along the ray by the sensor's noise
-        (:meth:`~occlupose.grid.ObservationParams.reach_m`) times the ray's slope down to it, for the
-        camera that sees the column's floor best (the lowest; 0 where none sees it)."""
+        column, the grid's occupied band along the ray (:meth:`~occlupose.grid.ObservationParams.band_m`)
+        times the ray's slope down to it, for the camera that sees the column's floor best (the lowest;
+        0 where none sees it)."""
         box = grid.box
         res, origin = box.resolution_m, np.asarray(box.min_m)
         xs, ys = (origin[k] + (np.arange(box.shape[k]) + 0.5) * res for k in (0, 1))
@@ -257,7 +257,8 @@ class StillPeople:
 
     def spread_m(self, grid, xy) -> float:
         """How far (m, horizontally) a still surface at ``xy`` spreads along the line of sight of the
-        nearest camera: its occupied evidence's reach at that range (see :meth:`floor_lift`)."""
+        nearest camera: its occupied evidence's reach at that range (:meth:`~occlupose.grid.
+        ObservationParams.reach_m`, the reading's noise included: a person's cells, not the floor's)."""
         eyes = np.array([c.T_world_camera[:3, 3] for c in grid.cameras])
         horizontal = np.linalg.norm(eyes[:, :2] - np.asarray(xy)[None], axis=1)
         nearest = int(np.argmin(horizontal))
