@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ._jit import njit_parallel, njit_serial, prange
+from ._jit import njit_strict_parallel, njit_strict_serial, prange
 from .joints import JOINT_NAMES
 
 __all__ = ["N_DOF", "DOF_NAMES", "DOF_INDEX", "DOF_LIMITS", "PERIODIC_DOFS", "N_PARTS", "PART_NAMES", "PART_PARENT",
@@ -268,7 +268,7 @@ def neutral_pose(root_xyz=(0.0, 0.0, BodyShape().standing_pelvis_height_m), yaw:
     return clip_to_limits(pose)
 
 
-@njit_serial
+@njit_strict_serial
 def _turn(r, axis, angle):
     """In place ``r = r @ R_axis(angle)`` for a 3x3 rotation ``r`` (axis 0, 1, 2 = x, y, z)."""
     c, s = math.cos(angle), math.sin(angle)
@@ -279,21 +279,21 @@ def _turn(r, axis, angle):
         r[row, j] = b * c - a * s
 
 
-@njit_serial
+@njit_strict_serial
 def _put(out, origin, r, column, length):
     """``out = origin + length * r[:, column]``."""
     for k in range(3):
         out[k] = origin[k] + length * r[k, column]
 
 
-@njit_serial
+@njit_strict_serial
 def _eye(r):
     for i in range(3):
         for j in range(3):
             r[i, j] = 1.0 if i == j else 0.0
 
 
-@njit_serial
+@njit_strict_serial
 def _fk_one(p, geom, rt, r, seg, jo):
     """One pose ``p (25,)`` into ``seg (10, 2, 3)`` and ``jo (15, 3)``; ``rt``, ``r`` are 3x3 scratch.
     geom: torso, neck, head, upper arm, forearm, thigh, shin lengths, shoulder and hip half widths,
@@ -341,14 +341,14 @@ def _fk_one(p, geom, rt, r, seg, jo):
         seg[0, 1, k] = jo[1, k] - geom[11] * rt[k, 2]
 
 
-@njit_parallel
+@njit_strict_parallel
 def _fk_kernel(poses, geom, segments, joints):
     for n in prange(poses.shape[0]):
         scratch = np.empty((2, 3, 3))
         _fk_one(poses[n], geom, scratch[0], scratch[1], segments[n], joints[n])
 
 
-@njit_serial
+@njit_strict_serial
 def _fk_kernel_serial(poses, geom, segments, joints):
     scratch = np.empty((2, 3, 3))
     for n in range(poses.shape[0]):

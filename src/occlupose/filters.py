@@ -42,7 +42,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ._jit import njit_serial
+from ._jit import njit_strict_serial
 
 __all__ = ["LogWeight", "StateModel", "Stage", "APF", "PS", "Combined", "FilterEstimate", "ParticleFilter",
            "PRESETS", "make_filter", "anneal_beta", "survival_rate", "systematic_resample", "evaluations_per_frame"]
@@ -260,7 +260,7 @@ def survival_rate(weights: np.ndarray) -> float:
     return float(1.0 / (weights.size * np.square(weights).sum()))
 
 
-@njit_serial
+@njit_strict_serial
 def _survival_at(shifted, n, beta):
     """ESS / n of ``w ∝ exp(beta * shifted)`` (shifted <= 0, the finite log weights minus their max)."""
     s1, s2 = 0.0, 0.0
@@ -271,7 +271,7 @@ def _survival_at(shifted, n, beta):
     return s1 * s1 / (n * s2)
 
 
-@njit_serial
+@njit_strict_serial
 def _anneal_kernel(shifted, n, survival, n_iter):
     """Bisection of :func:`anneal_beta` on the finite shifted log weights (max 0, min < 0)."""
     lo, hi = 0.0, -1.0 / shifted.min()
@@ -356,7 +356,12 @@ def _resample(particles: np.ndarray, index: np.ndarray, moving: np.ndarray) -> n
 
 
 def _search(x, stage, log_weight, model, std, moving, rng):
-    """One stage: ``n_layers`` x (diffuse, weigh, anneal, resample), the diffusion shrinking by alpha_m."""
+    """One stage: ``n_layers`` x (diffuse, weigh, anneal, resample), the diffusion shrinking by alpha_m. A
+    ``log_weight`` with a ``search_stage`` method runs the stage itself, compiled, with the same result
+    (:mod:`occlupose.compiled_search`); this loop is the reference."""
+    compiled = getattr(log_weight, "search_stage", None)
+    if compiled is not None:
+        return compiled(x, stage, model, std, moving, rng)
     scale = 1.0
     for _ in range(stage.n_layers):
         x = model.propagate(x, stage.dofs, scale * std, rng)

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ._jit import njit_parallel, njit_serial, prange
+from ._jit import njit_strict_parallel, njit_strict_serial, prange
 from .camera import Camera
 from .raycast import _COLUMNS, _FAR, _HIT, RegionOfInterest, _check_hypotheses, _grow, _prepare, _world, _zbuffer, check_stride, render
 
@@ -88,7 +88,7 @@ class LikelihoodParams:
         check_stride(self.subsample)
 
 
-@njit_serial
+@njit_strict_serial
 def _pixel_score(z, observed, d, inv_d, mismatch, soft, occl):
     """f^2 of one pixel: rendered z-depth ``z`` (_FAR = no part), observed silhouette flag, measured depth ``d``."""
     if z < _HIT:
@@ -105,7 +105,7 @@ def _pixel_score(z, observed, d, inv_d, mismatch, soft, occl):
     return mismatch if observed else 0.0
 
 
-@njit_serial
+@njit_strict_serial
 def _score(zbuf, row0, col0, depth, silhouette, soft_ok, inv_d, mismatch, soft, occl):
     """Sum of f^2 over the box; ``mismatch`` = f_mismatch^2."""
     total = 0.0
@@ -116,22 +116,29 @@ def _score(zbuf, row0, col0, depth, silhouette, soft_ok, inv_d, mismatch, soft, 
     return total
 
 
-@njit_parallel
+@njit_strict_serial
+def _sigma_one(seg, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d, mismatch, soft, occl):
+    """sigma of one hypothesis ``seg : (P, 2, 3)`` (world, ``T`` = T_camera_world) on one camera."""
+    n_parts = seg.shape[0]
+    table = np.zeros((n_parts, _COLUMNS))
+    rects = np.zeros((n_parts, 4), dtype=np.int64)
+    _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects)
+    box = roi_box.copy()
+    _grow(box, rects)  # the box holding the observed silhouette and every part's rectangle
+    zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
+    _zbuffer(table, rects, rays, box[0], box[2], zbuf)
+    return _score(zbuf, box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
+
+
+@njit_strict_parallel
 def _sigma_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d, mismatch, soft, occl, out):
     """sigma of each hypothesis ``segs : (N, P, 2, 3)`` (world, ``T`` = T_camera_world) into ``out : (N,)``."""
-    n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
-        table = np.zeros((n_parts, _COLUMNS))
-        rects = np.zeros((n_parts, 4), dtype=np.int64)
-        _prepare(segs[n], T, radii, active, x_bounds, y_bounds, table, rects)
-        box = roi_box.copy()
-        _grow(box, rects)  # the box holding the observed silhouette and every part's rectangle
-        zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
-        _zbuffer(table, rects, rays, box[0], box[2], zbuf)
-        out[n] = _score(zbuf, box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
+        out[n] = _sigma_one(segs[n], T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d,
+                            mismatch, soft, occl)
 
 
-@njit_parallel
+@njit_strict_parallel
 def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhouette, soft_ok, roi_box, inv_d, mismatch, soft, occl):
     """Render the ``active`` parts of each ``segs[b] : (P, 2, 3)`` (world, ``T`` = T_camera_world) into one box holding
     the observed silhouette and every part; returns ``(box, zbuf (B, h, w), sigma (B,))``."""
@@ -151,36 +158,43 @@ def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhou
     return box, zbuf, totals
 
 
-@njit_parallel
+@njit_strict_serial
+def _over_one(seg, T, radii, moved, b, base_box, base_z, base_sigma, rays, x_bounds, y_bounds, depth, silhouette, soft_ok,
+              inv_d, mismatch, soft, occl):
+    """sigma of one hypothesis whose ``moved`` parts are drawn over base ``b`` (see :func:`sigma_over_base`)."""
+    n_parts = seg.shape[0]
+    table = np.zeros((n_parts, _COLUMNS))
+    rects = np.zeros((n_parts, 4), dtype=np.int64)
+    _prepare(seg, T, radii, moved, x_bounds, y_bounds, table, rects)
+    rect = np.zeros(4, dtype=np.int64)
+    _grow(rect, rects)
+    total = base_sigma[b]
+    if rect[1] > rect[0]:
+        zloc = np.full((rect[1] - rect[0], rect[3] - rect[2]), _FAR)
+        _zbuffer(table, rects, rays, rect[0], rect[2], zloc)
+        for j in range(rect[0], rect[1]):
+            inside_rows = base_box[0] <= j < base_box[1]
+            for i in range(rect[2], rect[3]):
+                z = zloc[j - rect[0], i - rect[2]]
+                if z >= _HIT:
+                    continue
+                zb = _FAR
+                if inside_rows and base_box[2] <= i < base_box[3]:
+                    zb = base_z[b, j - base_box[0], i - base_box[2]]
+                if z < zb:  # the moved part is in front: this pixel's f changes
+                    soft_here = soft and soft_ok[j, i]
+                    total += (_pixel_score(z, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl)
+                              - _pixel_score(zb, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl))
+    return total
+
+
+@njit_strict_parallel
 def _over_base_kernel(segs, T, radii, moved, base_index, base_box, base_z, base_sigma, rays, x_bounds, y_bounds, depth,
                       silhouette, soft_ok, inv_d, mismatch, soft, occl, out):
     """sigma of hypotheses whose ``moved`` parts are drawn over base ``base_index[n]`` (see :func:`sigma_over_base`)."""
-    n_parts = segs.shape[1]
     for n in prange(segs.shape[0]):
-        table = np.zeros((n_parts, _COLUMNS))
-        rects = np.zeros((n_parts, 4), dtype=np.int64)
-        _prepare(segs[n], T, radii, moved, x_bounds, y_bounds, table, rects)
-        b = base_index[n]
-        rect = np.zeros(4, dtype=np.int64)
-        _grow(rect, rects)
-        total = base_sigma[b]
-        if rect[1] > rect[0]:
-            zloc = np.full((rect[1] - rect[0], rect[3] - rect[2]), _FAR)
-            _zbuffer(table, rects, rays, rect[0], rect[2], zloc)
-            for j in range(rect[0], rect[1]):
-                inside_rows = base_box[0] <= j < base_box[1]
-                for i in range(rect[2], rect[3]):
-                    z = zloc[j - rect[0], i - rect[2]]
-                    if z >= _HIT:
-                        continue
-                    zb = _FAR
-                    if inside_rows and base_box[2] <= i < base_box[3]:
-                        zb = base_z[b, j - base_box[0], i - base_box[2]]
-                    if z < zb:  # the moved part is in front: this pixel's f changes
-                        soft_here = soft and soft_ok[j, i]
-                        total += (_pixel_score(z, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl)
-                                  - _pixel_score(zb, silhouette[j, i], depth[j, i], inv_d, mismatch, soft_here, occl))
-        out[n] = total
+        out[n] = _over_one(segs[n], T, radii, moved, base_index[n], base_box, base_z, base_sigma, rays, x_bounds, y_bounds,
+                           depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,13 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import njit_serial
+from ._jit import njit_strict_serial
 from ._validate import check_float_depth
 from .camera import Camera
 
 __all__ = ["RegionOfInterest", "render", "check_stride"]
 
-_FAR = 1e30  # "no hit": finite, kernels are compiled with fastmath
+_FAR = 1e30  # "no hit": a finite number (kernels elsewhere are compiled with fastmath, which assumes no infinities)
 _HIT = 1e29  # anything below is a hit
 _T_MIN = 1e-6  # the nearest z-depth that counts as a hit (m)
 _NEAR_PLANE = 1e-3  # an end sphere closer than this to the camera plane: test the whole image
@@ -141,7 +141,7 @@ class RegionOfInterest:
 _COLUMNS = 19
 
 
-@njit_serial
+@njit_strict_serial
 def _sphere_t(cd, dd, cc, best):
     """Nearer of ``best`` and the first root t > _T_MIN of dd t^2 - 2 cd t + cc = 0 (a ray on a sphere)."""
     disc = cd * cd - dd * cc
@@ -154,7 +154,7 @@ def _sphere_t(cd, dd, cc, best):
     return t if _T_MIN < t < best else best
 
 
-@njit_serial
+@njit_strict_serial
 def _ray_part(x, y, table, p, best):
     """Nearer of ``best`` and the z-depth at which the ray (x, y, 1) first meets part ``p``."""
     dd = x * x + y * y + 1.0
@@ -190,7 +190,7 @@ def _ray_part(x, y, table, p, best):
     return best
 
 
-@njit_serial
+@njit_strict_serial
 def _sphere_range(c, cz, r):
     """Exact bounds of c'/z' (c' = x or y) over the sphere, which lies in front of the camera."""
     den = cz * cz - r * r
@@ -198,7 +198,7 @@ def _sphere_range(c, cz, r):
     return (c * cz - sq) / den, (c * cz + sq) / den
 
 
-@njit_serial
+@njit_strict_serial
 def _index_range(bounds, lo, hi):
     """Half-open range of the indices whose ray bounds meet [lo, hi]; (0, 0) when none do."""
     first, last = -1, -1
@@ -212,7 +212,7 @@ def _index_range(bounds, lo, hi):
     return first, last + 1
 
 
-@njit_serial
+@njit_strict_serial
 def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
     """Fill each part's row (``seg`` world metres, moved into the camera frame by ``T`` = T_camera_world)
     and its grid rectangle (row0, row1, col0, col1), empty when inactive."""
@@ -250,7 +250,7 @@ def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
             rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = r0, r1, c0, c1
 
 
-@njit_serial
+@njit_strict_serial
 def _zbuffer(table, rects, rays, row0, col0, zbuf):
     """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty)."""
     for p in range(table.shape[0]):
@@ -259,7 +259,7 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
                 zbuf[j - row0, i - col0] = _ray_part(rays[j, i, 0], rays[j, i, 1], table, p, zbuf[j - row0, i - col0])
 
 
-@njit_serial
+@njit_strict_serial
 def _grow(box, rects):
     """Grow the half-open box ``(row0, row1, col0, col1)`` (empty when row1 <= row0) over the non-empty rects."""
     for p in range(rects.shape[0]):
@@ -271,7 +271,7 @@ def _grow(box, rects):
                 box[2], box[3] = min(box[2], rects[p, 2]), max(box[3], rects[p, 3])
 
 
-@njit_serial
+@njit_strict_serial
 def _render_kernel(seg, T, radii, active, rays, x_bounds, y_bounds, out):
     """z-depth of one hypothesis ``seg : (P, 2, 3)`` (world, ``T`` = T_camera_world) on the whole grid; 0 = no hit."""
     table = np.zeros((seg.shape[0], _COLUMNS))

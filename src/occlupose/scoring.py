@@ -9,6 +9,7 @@ import numpy as np
 
 from .body import (DOF_LIMITS, HEAD_PART, LIMB_DOFS, N_PARTS, PART_DOFS, PART_PARENT, PARTITION_DOFS, PERIODIC_DOFS,
                    YAW, BodyShape, forward_kinematics)
+from .compiled_search import CompiledViews, search_stage
 from .filters import StateModel
 from .hypotheses import Likelihood
 
@@ -55,7 +56,7 @@ class Scorer:
         self.visible, self.prior = visible, prior
         self.heading, self.heading_prior = heading, heading_prior
         self.facing, self.facing_prior = facing, facing_prior
-        self._dofs_key, self._bases, self._keys = None, None, {}
+        self._dofs_key, self._bases, self._keys, self._views = None, None, {}, None
 
     def __call__(self, particles: np.ndarray, dofs: np.ndarray) -> np.ndarray:
         segments = forward_kinematics(particles, self.shape).segments
@@ -80,6 +81,31 @@ class Scorer:
         if self.crown_z is not None and self.crown_prior > 0:  # nor does it stay under its own head's measured top
             log_w = log_w - self.crown_prior * crown_shortfall(segments, self.radii, self.crown_z)
         return log_w
+
+    def search_stage(self, x, stage, model, std, moving, rng):
+        """One stage of the filter (:func:`occlupose.filters._search`) in one compiled call, the same particles as
+        the Python engine calling :meth:`__call__` layer by layer (:mod:`occlupose.compiled_search`)."""
+        moved = moved_parts(stage.dofs) & self.visible
+        fixed = self.visible & ~moved
+        own = sorted(d for p in np.flatnonzero(fixed) for d in PART_DOFS[p])
+        if self.heading is not None and self.heading_prior > 0:
+            yaw_target, yaw_prior = self.heading, self.heading_prior
+        elif self.heading is None and self.facing is not None and self.facing_prior > 0:
+            yaw_target, yaw_prior = self.facing, self.facing_prior
+        else:
+            yaw_target, yaw_prior = 0.0, 0.0
+        crown = self.crown_z is not None and self.crown_prior > 0
+        return search_stage(x, stage, model, std, moving, rng, views=self._compiled_views(),
+                            params=self.likelihood.params, geometry=self.shape._geometry(), radii=self.radii,
+                            visible=np.ascontiguousarray(self.visible, dtype=np.bool_), moved=moved, fixed=fixed, own=own,
+                            limb0=int(LIMB_DOFS[0]), prior=self.prior, yaw=YAW, yaw_target=yaw_target, yaw_prior=yaw_prior,
+                            floor_z=self.floor_z, floor_prior=self.floor_prior, crown_z=self.crown_z if crown else 0.0,
+                            crown_prior=self.crown_prior if crown else 0.0, crown_margin=CROWN_MARGIN_M)
+
+    def _compiled_views(self) -> CompiledViews:
+        if self._views is None:
+            self._views = CompiledViews(self.likelihood.rois)
+        return self._views
 
     def _bases_for(self, particles, segments, dofs, fixed):
         """The bases (fixed parts of each distinct particle) and each particle's base index."""
