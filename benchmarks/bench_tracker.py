@@ -1,37 +1,38 @@
-"""Tracker speed end to end (issue 4's target: OURS at the paper's settings >= 30 fps for one person).
+"""Tracker speed end to end, against an earlier version of the code in the same run (issue 20).
 
-Run: ``cd benchmarks && ../.venv/bin/python bench_tracker.py [--quick]``. It renders the quick
-``seq12_no_occlusion`` (one person, 640x480) and ``seq14_two_people_crossing`` (two people) of the
-paper suite into ``--cache`` (reused), reads all frames into memory, and times ``Tracker.step``
-per frame (stages 1, 2 and 3 separately) after a warm-up that compiles the kernels:
+Run: ``cd benchmarks && ../.venv/bin/python bench_tracker.py [--quick] [--baseline REV]``. It renders the
+quick ``seq12_no_occlusion`` (one person, 640x480) and ``seq14_two_people_crossing`` (two people) of
+the paper suite into ``--cache`` (reused), reads all frames into memory, and times ``Tracker.step`` per
+frame (stages 1, 2 and 3 separately) after a warm-up that compiles the kernels:
 
-1. each method at the paper's settings (OURS 200 x 5, APF 200 x 10, PS 2000), one person;
-2. OURS with 50 to 400 particles, one person;
-3. OURS with one person and with two;
-4. with ``--strides F ...``: OURS with the likelihood's pixels sampled every F pixels
-   (``[likelihood] subsample``; the default is 4).
+1. OURS, APF and PS at the paper's settings (200 x 5, 200 x 10, 2000), one person (seq12);
+2. OURS with two people (seq14);
+3. OURS with ``examples/fast.toml`` (the likelihood's pixels every 8), one person;
+4. without ``--quick``: OURS with 50, 100 and 400 particles; with ``--strides F ...``: pixels every F.
 
+Every row is run by a fresh process, once with this checkout's code and, with ``--baseline REV``
+(default: the last commit before issue 20's compiled stage), once with that commit's code, checked out
+into a git worktree under ``--cache``: the two alternate row by row, so both see the same machine. The
+ratio is the baseline's median total time over this code's. ``--baseline none`` skips it.
+
+Times are medians and 90th percentiles over the frames in which every person of the scene is tracked.
 ``NUMBA_NUM_THREADS=1`` runs it on one thread.
-
-Times are medians over the frames in which every person of the scene is tracked.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 import os
-import resource
-import time
+import subprocess
+import sys
 from pathlib import Path
 
-import numba
-import numpy as np
-
-from occlupose.io import open_recording
-from occlupose.tracker import Tracker, TrackerConfig
-
-from bench_stages12 import cpu_name
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+#: The last commit before the compiled stage of issue 20 (the Python filter engine).
+PREVIOUS = "f3fc4f5"
+STAGES = ("stage1", "stage2", "stage3", "total")
 
 
 def sequence(name: str, cache: Path) -> Path:
@@ -45,8 +46,30 @@ def sequence(name: str, cache: Path) -> Path:
     return folder
 
 
-def timed(reader, frames, config: TrackerConfig, people: int) -> tuple[np.ndarray, int]:
-    """Median (stage 1, stage 2, stage 3, total) ms over the frames with ``people`` tracked, and their count."""
+def worker(spec: dict) -> dict:
+    """Time one row in this process: the code importable as ``occlupose`` (this checkout's or the baseline's)."""
+    import dataclasses
+    import resource
+    import time
+
+    import numpy as np
+
+    from occlupose.io import open_recording
+    from occlupose.tracker import Tracker, TrackerConfig
+
+    reader = open_recording(spec["sequence"])
+    frames = list(reader)
+    config = TrackerConfig()
+    if spec.get("config"):
+        from occlupose.config import load_config
+
+        config = load_config(spec["config"])
+    changes = {"method": spec["method"]}
+    if spec.get("particles"):
+        changes["n_particles"] = spec["particles"]
+    config = dataclasses.replace(config, **changes)
+    if spec.get("stride"):
+        config = dataclasses.replace(config, likelihood=dataclasses.replace(config.likelihood, subsample=spec["stride"]))
     warm = Tracker(reader.cameras, reader.info.grid, config, seed=0, fps=reader.info.fps)
     for frame in frames[:40]:
         warm.step(frame.depth_m, frame.index)
@@ -56,53 +79,81 @@ def timed(reader, frames, config: TrackerConfig, people: int) -> tuple[np.ndarra
         t0 = time.perf_counter()
         out = tracker.step(frame.depth_m, frame.index)
         total = time.perf_counter() - t0
-        if len(out.people) >= people:
+        if len(out.people) >= spec["people"]:
             rows.append([out.seconds["stage1"], out.seconds["stage2"], out.seconds["stage3"], total])
-    return np.median(np.array(rows), axis=0) * 1e3, len(rows)
+    ms = np.array(rows) * 1e3
+    return {"median": np.median(ms, axis=0).tolist(), "p90": np.percentile(ms, 90, axis=0).tolist(), "frames": len(rows),
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
-def row(label: str, ms: np.ndarray, n: int) -> str:
-    return f"| {label} | {ms[0]:.1f} | {ms[1]:.1f} | {ms[2]:.1f} | {ms[3]:.1f} | {1000 / ms[3]:.1f} | {n} |"
+def run_row(spec: dict, src: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)], env=env, cwd=HERE,
+                         capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"the row {spec} failed with {src}:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def baseline_tree(rev: str, cache: Path) -> Path:
+    """A worktree of ``rev`` under ``cache`` (made once); returns its ``src``."""
+    tree = cache / f"baseline-{rev}"
+    if not (tree / "src" / "occlupose").exists():
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev], check=True, capture_output=True)
+    return tree / "src"
+
+
+def rows(args, cache: Path) -> list[tuple[str, dict]]:
+    one, two = str(sequence("seq12_no_occlusion", cache)), str(sequence("seq14_two_people_crossing", cache))
+    out = [(f"{m}, paper settings, 1 person (seq12)", {"method": m, "sequence": one, "people": 1}) for m in args.methods]
+    out.append(("ours, paper settings, 2 people (seq14)", {"method": "ours", "sequence": two, "people": 2}))
+    out.append(("ours, examples/fast.toml, 1 person (seq12)",
+                {"method": "ours", "sequence": one, "people": 1, "config": str(ROOT / "examples" / "fast.toml")}))
+    for stride in args.strides:
+        out.append((f"ours, pixels every {stride}, 1 person (seq12)", {"method": "ours", "sequence": one, "people": 1, "stride": stride}))
+    if not args.quick:
+        for particles in (50, 100, 400):
+            out.append((f"ours, {particles} particles x 5 layers, 1 person (seq12)",
+                        {"method": "ours", "sequence": one, "people": 1, "particles": particles}))
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cache", type=Path, default=Path("/tmp/occlupose-quick-suite"))
-    parser.add_argument("--quick", action="store_true", help="the paper settings of each method only")
+    parser.add_argument("--quick", action="store_true", help="no particle sweep")
     parser.add_argument("--methods", nargs="+", default=["ours", "apf", "ps"])
-    parser.add_argument("--config", help="a TOML configuration (occlupose config --defaults); its method is overridden")
-    parser.add_argument("--strides", nargs="*", default=[], metavar="F", type=int,
-                        help="OURS with the likelihood's pixels every F (subsample), e.g. 8")
+    parser.add_argument("--strides", nargs="*", default=[], metavar="F", type=int, help="OURS with the likelihood's pixels every F")
+    parser.add_argument("--baseline", default=PREVIOUS, help=f"a git revision to time in the same run (default {PREVIOUS}), or none")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    args.cache.mkdir(parents=True, exist_ok=True)
-    one = open_recording(sequence("seq12_no_occlusion", args.cache))
-    one_frames = list(one)
-    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, numba {numba.__version__} with {numba.get_num_threads()} threads; "
-          f"640x480, {len(one_frames)} frames")
-    header = "| run | stage 1 ms | stage 2 ms | stage 3 ms | total ms | fps | frames |\n|---|---|---|---|---|---|---|"
-    print(header)
-    base = TrackerConfig()
-    if args.config:
-        from occlupose.config import load_config
+    if args.worker:
+        print(json.dumps(worker(json.loads(args.worker))))
+        return
+    import numba
 
-        base = load_config(args.config)
-        print(f"configuration: {args.config}")
-    for method in args.methods:
-        ms, n = timed(one, one_frames, dataclasses.replace(base, method=method), 1)
-        print(row(f"{method}, paper settings, 1 person", ms, n), flush=True)
-    for stride in args.strides:
-        likelihood = dataclasses.replace(base.likelihood, subsample=stride)
-        ms, n = timed(one, one_frames, dataclasses.replace(base, method="ours", likelihood=likelihood), 1)
-        print(row(f"ours, paper settings, pixels every {stride}, 1 person", ms, n), flush=True)
-    if not args.quick:
-        for particles in (50, 100, 400):
-            ms, n = timed(one, one_frames, dataclasses.replace(base, n_particles=particles), 1)
-            print(row(f"ours, {particles} particles x 5 layers, 1 person", ms, n), flush=True)
-        two = open_recording(sequence("seq14_two_people_crossing", args.cache))
-        ms, n = timed(two, list(two), base, 2)
-        print(row("ours, paper settings, 2 people (seq14)", ms, n), flush=True)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak memory (resident, whole run) {peak:.0f} MB")
+    from bench_stages12 import cpu_name
+
+    args.cache.mkdir(parents=True, exist_ok=True)
+    base_src = None if args.baseline == "none" else baseline_tree(args.baseline, args.cache)
+    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, numba {numba.__version__} with "
+          f"{os.environ.get('NUMBA_NUM_THREADS', numba.config.NUMBA_NUM_THREADS)} threads; 640x480; medians (p90) in ms")
+    head = "| run | stage 1 | stage 2 | stage 3 | total | fps | frames | peak MB |"
+    if base_src is not None:
+        head += f" {args.baseline} total | {args.baseline} fps | speed-up |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for label, spec in rows(args, args.cache):
+        base = run_row(spec, base_src) if base_src is not None else None
+        new = run_row(spec, ROOT / "src")
+        cells = [f"{m:.1f} ({p:.1f})" for m, p in zip(new["median"], new["p90"])]
+        line = (f"| {label} | " + " | ".join(cells) + f" | {1000 / new['median'][3]:.1f} | {new['frames']} |"
+                f" {new['peak_mb']:.0f} |")
+        if base is not None:
+            line += (f" {base['median'][3]:.1f} ({base['p90'][3]:.1f}) | {1000 / base['median'][3]:.1f} |"
+                     f" {base['median'][3] / new['median'][3]:.2f}x |")
+        print(line, flush=True)
+    print("peak MB: the resident memory of the row's process (this code), warm-up and frames in memory included")
 
 
 if __name__ == "__main__":

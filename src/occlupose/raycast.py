@@ -40,6 +40,7 @@ _FAR = 1e30  # "no hit": a finite number (kernels elsewhere are compiled with fa
 _HIT = 1e29  # anything below is a hit
 _T_MIN = 1e-6  # the nearest z-depth that counts as a hit (m)
 _NEAR_PLANE = 1e-3  # an end sphere closer than this to the camera plane: test the whole image
+_FRONT_MARGIN = 1e-9  # m: a pixel is skipped for a part only when its surface is this much nearer than the part's front
 
 
 def check_stride(subsample) -> None:
@@ -155,21 +156,18 @@ def _sphere_t(cd, dd, cc, best):
 
 
 @njit_strict_serial
-def _ray_part(x, y, table, p, best):
-    """Nearer of ``best`` and the z-depth at which the ray (x, y, 1) first meets part ``p``."""
+def _ray_part(x, y, ax, ay, az, bx, by, bz, ca, cb, ux, uy, uz, length, k, hm, rm, qc, k2, best):
+    """Nearer of ``best`` and the z-depth at which the ray (x, y, 1) first meets a part (its table row's values)."""
     dd = x * x + y * y + 1.0
-    ad = table[p, 0] * x + table[p, 1] * y + table[p, 2]
-    best = _sphere_t(ad, dd, table[p, 13], best)
-    best = _sphere_t(table[p, 3] * x + table[p, 4] * y + table[p, 5], dd, table[p, 14], best)
-    length = table[p, 11]
+    ad = ax * x + ay * y + az
+    best = _sphere_t(ad, dd, ca, best)
+    best = _sphere_t(bx * x + by * y + bz, dd, cb, best)
     if length <= 0.0:
         return best
     # the camera centre m = -a; h = axial coordinate; |m + t d|^2 - h(t)^2 = r(h(t))^2
-    hd = x * table[p, 8] + y * table[p, 9] + table[p, 10]
-    hm, rm, k = table[p, 15], table[p, 16], table[p, 12]
-    qa = dd - table[p, 18] * hd * hd
+    hd = x * ux + y * uy + uz
+    qa = dd - k2 * hd * hd
     qb = -ad - hm * hd - k * hd * rm
-    qc = table[p, 17]
     if abs(qa) > 1e-12 * dd:
         disc = qb * qb - qa * qc
         if disc >= 0.0:
@@ -252,11 +250,32 @@ def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
 
 @njit_strict_serial
 def _zbuffer(table, rects, rays, row0, col0, zbuf):
-    """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty)."""
-    for p in range(table.shape[0]):
+    """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty). A pixel whose z-buffer
+    already holds a surface nearer than the nearest point a part can have (its end spheres' fronts: the cone
+    between them lies behind the nearer) is not tested against that part: the z-buffer, the minimum over the
+    parts, is the same, and parts are drawn nearest first so that this skips most of the overlaps."""
+    n_parts = table.shape[0]
+    order = np.empty(n_parts, dtype=np.int64)
+    fronts = np.empty(n_parts)
+    for p in range(n_parts):  # nearest first (insertion sort of the parts' fronts)
+        front = min(table[p, 2] - table[p, 6], table[p, 5] - table[p, 7])
+        q = p
+        while q > 0 and fronts[q - 1] > front:
+            fronts[q], order[q] = fronts[q - 1], order[q - 1]
+            q -= 1
+        fronts[q], order[q] = front, p
+    for q in range(n_parts):
+        p = order[q]
+        front = fronts[q] - _FRONT_MARGIN
+        ax, ay, az, bx, by, bz = table[p, 0], table[p, 1], table[p, 2], table[p, 3], table[p, 4], table[p, 5]
+        ux, uy, uz, length, k = table[p, 8], table[p, 9], table[p, 10], table[p, 11], table[p, 12]
+        ca, cb, hm, rm, qc, k2 = table[p, 13], table[p, 14], table[p, 15], table[p, 16], table[p, 17], table[p, 18]
         for j in range(rects[p, 0], rects[p, 1]):
             for i in range(rects[p, 2], rects[p, 3]):
-                zbuf[j - row0, i - col0] = _ray_part(rays[j, i, 0], rays[j, i, 1], table, p, zbuf[j - row0, i - col0])
+                best = zbuf[j - row0, i - col0]
+                if best > front:
+                    zbuf[j - row0, i - col0] = _ray_part(rays[j, i, 0], rays[j, i, 1], ax, ay, az, bx, by, bz, ca, cb, ux, uy, uz,
+                                                         length, k, hm, rm, qc, k2, best)
 
 
 @njit_strict_serial
