@@ -313,7 +313,8 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
                 zb = base_z[size:size + n_bases * h * wd].reshape((n_bases, h, wd))
                 zb[:] = _FAR
                 for b in prange(n_bases):
-                    _zbuffer(tables[b], rects[b], rays[2 * o:2 * (o + nv * nu)].reshape((nv, nu, 2)), box[0], box[2], zb[b])
+                    _zbuffer(tables[b], rects[b], rays[2 * o:2 * (o + nv * nu)].reshape((nv, nu, 2)), x_bounds[ox:ox + nu],
+                             y_bounds[oy:oy + nv], box[0], box[2], zb[b])
                     base_sigma[c, b] = _score(zb[b], box[0], box[2], depth[o:o + nv * nu].reshape((nv, nu)),
                                               silhouette[o:o + nv * nu].reshape((nv, nu)), soft_ok[o:o + nv * nu].reshape((nv, nu)),
                                               inv_d, mismatch, soft, occl)

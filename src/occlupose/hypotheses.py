@@ -126,7 +126,7 @@ def _sigma_one(seg, T, radii, active, rays, x_bounds, y_bounds, depth, silhouett
     box = roi_box.copy()
     _grow(box, rects)  # the box holding the observed silhouette and every part's rectangle
     zbuf = np.full((box[1] - box[0], box[3] - box[2]), _FAR)
-    _zbuffer(table, rects, rays, box[0], box[2], zbuf)
+    _zbuffer(table, rects, rays, x_bounds, y_bounds, box[0], box[2], zbuf)
     return _score(zbuf, box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
 
 
@@ -153,7 +153,7 @@ def _base_kernel(segs, T, radii, active, rays, x_bounds, y_bounds, depth, silhou
     zbuf = np.full((n_base, max(box[1] - box[0], 0), max(box[3] - box[2], 0)), _FAR)
     totals = np.zeros(n_base)
     for b in prange(n_base):
-        _zbuffer(tables[b], rects[b], rays, box[0], box[2], zbuf[b])
+        _zbuffer(tables[b], rects[b], rays, x_bounds, y_bounds, box[0], box[2], zbuf[b])
         totals[b] = _score(zbuf[b], box[0], box[2], depth, silhouette, soft_ok, inv_d, mismatch, soft, occl)
     return box, zbuf, totals
 
@@ -171,7 +171,7 @@ def _over_one(seg, T, radii, moved, b, base_box, base_z, base_sigma, rays, x_bou
     total = base_sigma[b]
     if rect[1] > rect[0]:
         zloc = np.full((rect[1] - rect[0], rect[3] - rect[2]), _FAR)
-        _zbuffer(table, rects, rays, rect[0], rect[2], zloc)
+        _zbuffer(table, rects, rays, x_bounds, y_bounds, rect[0], rect[2], zloc)
         for j in range(rect[0], rect[1]):
             inside_rows = base_box[0] <= j < base_box[1]
             for i in range(rect[2], rect[3]):

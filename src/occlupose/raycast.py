@@ -138,8 +138,10 @@ class RegionOfInterest:
 # ---------------------------------------------------------------------------------------------
 # kernels, in the camera frame. A part's row in the table: a xyz, b xyz, r0, r1, unit axis xyz,
 # length, k = dr/dh, |a|^2 - r0^2, |b|^2 - r1^2, h of the camera centre, r there, the cone's constant
-# term, 1 + k^2 (everything that does not depend on the ray).
-_COLUMNS = 19
+# term, 1 + k^2 (everything that does not depend on the ray); then the normalised image bounds of its
+# two end spheres (x0, x1, y0, y1 of a, then of b) and 1 where they bound the part's rows (see _zbuffer).
+_COLUMNS = 28
+_SPAN_MARGIN = 1e-9  # normalised image units: the margin of a row's span of a part (see _zbuffer)
 
 
 @njit_strict_serial
@@ -233,6 +235,7 @@ def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
         row[17] = row[13] + row[6] * row[6] - row[15] * row[15] - row[16] * row[16]
         row[18] = 1.0 + row[12] * row[12]
         rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = 0, 0, 0, 0
+        row[27] = 0.0
         if not active[p] or (row[2] + row[6] <= _T_MIN and row[5] + row[7] <= _T_MIN):
             continue  # inactive, or wholly behind the camera
         if row[2] - row[6] <= _NEAR_PLANE or row[5] - row[7] <= _NEAR_PLANE:
@@ -246,14 +249,49 @@ def _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects):
         c0, c1 = _index_range(x_bounds, min(xa0, xb0), max(xa1, xb1))
         if r1 > r0 and c1 > c0:
             rects[p, 0], rects[p, 1], rects[p, 2], rects[p, 3] = r0, r1, c0, c1
+            row[19], row[20], row[21], row[22] = xa0, xa1, ya0, ya1
+            row[23], row[24], row[25], row[26] = xb0, xb1, yb0, yb1
+            row[27] = 1.0
 
 
 @njit_strict_serial
-def _zbuffer(table, rects, rays, row0, col0, zbuf):
-    """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty). A pixel whose z-buffer
-    already holds a surface nearer than the nearest point a part can have (its end spheres' fronts: the cone
-    between them lies behind the nearer) is not tested against that part: the z-buffer, the minimum over the
-    parts, is the same, and parts are drawn nearest first so that this skips most of the overlaps."""
+def _row_span(row, y0, y1):
+    """The normalised x range ``(lo, hi)`` that the part of table row ``row`` can cover on an image row whose rays'
+    y lie in [y0, y1] (lo > hi: none). The part lies in the convex hull of its end spheres, whose image is in the
+    hull of their bounding rectangles A and B: the union over l in [0, 1] of the rectangles (1 - l) A + l B.
+    The l whose y range meets [y0, y1] form an interval, and x is bounded by the rectangles at its ends."""
+    xa0, xa1, ya0, ya1 = row[19], row[20], row[21], row[22]
+    xb0, xb1, yb0, yb1 = row[23], row[24], row[25], row[26]
+    lo, hi = 0.0, 1.0
+    d = yb0 - ya0  # the rectangles' bottom: ya0 + l d <= y1
+    if d > 0.0:
+        hi = min(hi, (y1 - ya0) / d)
+    elif d < 0.0:
+        lo = max(lo, (y1 - ya0) / d)
+    elif ya0 > y1:
+        return 1.0, -1.0
+    d = yb1 - ya1  # their top: ya1 + l d >= y0
+    if d > 0.0:
+        lo = max(lo, (y0 - ya1) / d)
+    elif d < 0.0:
+        hi = min(hi, (y0 - ya1) / d)
+    elif ya1 < y0:
+        return 1.0, -1.0
+    lo, hi = max(lo - _SPAN_MARGIN, 0.0), min(hi + _SPAN_MARGIN, 1.0)
+    if lo > hi:
+        return 1.0, -1.0
+    left = min(xa0 + lo * (xb0 - xa0), xa0 + hi * (xb0 - xa0)) - _SPAN_MARGIN
+    right = max(xa1 + lo * (xb1 - xa1), xa1 + hi * (xb1 - xa1)) + _SPAN_MARGIN
+    return left, right
+
+
+@njit_strict_serial
+def _zbuffer(table, rects, rays, x_bounds, y_bounds, row0, col0, zbuf):
+    """Render every part's rectangle into ``zbuf`` (grid box at row0, col0; _FAR = empty). Two cullings that change
+    no pixel: on each row only the columns the part can cover (:func:`_row_span`) are tested; and a pixel whose
+    z-buffer already holds a surface nearer than the nearest point a part can have (its end spheres' fronts: the
+    cone between them lies behind the nearer) is not tested against that part (the z-buffer, the minimum over
+    the parts, is the same; parts are drawn nearest first so that this skips most of the overlaps)."""
     n_parts = table.shape[0]
     order = np.empty(n_parts, dtype=np.int64)
     fronts = np.empty(n_parts)
@@ -270,8 +308,16 @@ def _zbuffer(table, rects, rays, row0, col0, zbuf):
         ax, ay, az, bx, by, bz = table[p, 0], table[p, 1], table[p, 2], table[p, 3], table[p, 4], table[p, 5]
         ux, uy, uz, length, k = table[p, 8], table[p, 9], table[p, 10], table[p, 11], table[p, 12]
         ca, cb, hm, rm, qc, k2 = table[p, 13], table[p, 14], table[p, 15], table[p, 16], table[p, 17], table[p, 18]
+        spans = table[p, 27] > 0.0
         for j in range(rects[p, 0], rects[p, 1]):
-            for i in range(rects[p, 2], rects[p, 3]):
+            c0, c1 = rects[p, 2], rects[p, 3]
+            if spans:
+                left, right = _row_span(table[p], y_bounds[j, 0], y_bounds[j, 1])
+                while c0 < c1 and x_bounds[c0, 1] < left:
+                    c0 += 1
+                while c1 > c0 and x_bounds[c1 - 1, 0] > right:
+                    c1 -= 1
+            for i in range(c0, c1):
                 best = zbuf[j - row0, i - col0]
                 if best > front:
                     zbuf[j - row0, i - col0] = _ray_part(rays[j, i, 0], rays[j, i, 1], ax, ay, az, bx, by, bz, ca, cb, ux, uy, uz,
@@ -297,7 +343,7 @@ def _render_kernel(seg, T, radii, active, rays, x_bounds, y_bounds, out):
     rects = np.zeros((seg.shape[0], 4), dtype=np.int64)
     _prepare(seg, T, radii, active, x_bounds, y_bounds, table, rects)
     out[:, :] = _FAR
-    _zbuffer(table, rects, rays, 0, 0, out)
+    _zbuffer(table, rects, rays, x_bounds, y_bounds, 0, 0, out)
     for j in range(out.shape[0]):
         for i in range(out.shape[1]):
             if out[j, i] >= _HIT:
