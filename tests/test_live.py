@@ -113,7 +113,9 @@ def test_a_slow_consumer_gets_the_latest_frames_and_the_rest_are_dropped(sequenc
     assert seen == [0, *range(10 - queue_size, 10)] and [r for _, r in results] == [10 * i for i in seen]
     assert (report.captured, report.processed, report.dropped) == (10, 1 + queue_size, 9 - queue_size)
     assert report.max_queued == queue_size  # the bound was reached and never passed
-    assert 0 < report.latency_mean_s <= report.latency_p95_s and math.isfinite(report.latency_p95_s)
+    assert 0 < report.latency_p50_s <= report.latency_p95_s and math.isfinite(report.latency_p95_s)
+    assert 0 < report.latency_mean_s <= report.latency_p95_s
+    assert "p50" in report.summary() and "p95" in report.summary()
     assert f"{1 + queue_size} of 10 captured frames processed" in report.summary() and "p95" in report.summary()
     assert source.closed and not loop._thread.is_alive()
 

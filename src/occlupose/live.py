@@ -6,7 +6,7 @@ A :class:`LiveSource` yields frames at its own pace: a RealSense camera
 into a bounded queue of ``queue_size`` frames (1 or 2 for tracking): when the consumer falls behind,
 the oldest waiting frame is dropped, so the tracker always works on the latest frames and no backlog
 builds up. It counts the dropped frames and measures the latency from capture (the moment the
-capture thread got the frame) to the end of processing (the estimate), mean and 95th percentile.
+capture thread got the frame) to the end of processing (the estimate): mean, median and 95th percentile.
 
 :func:`record` saves a live source to the native sequence format; Ctrl-C ends it cleanly.
 """
@@ -172,12 +172,14 @@ class LiveReport:
     dropped: int
     max_queued: int
     latency_mean_s: float
+    latency_p50_s: float
     latency_p95_s: float
     seconds: float
 
     def summary(self) -> str:
         return (f"{self.processed} of {self.captured} captured frames processed in {self.seconds:.1f} s, {self.dropped} dropped; "
-                f"latency capture to estimate: mean {1000 * self.latency_mean_s:.0f} ms, p95 {1000 * self.latency_p95_s:.0f} ms")
+                f"latency capture to estimate: p50 {1000 * self.latency_p50_s:.0f} ms, p95 {1000 * self.latency_p95_s:.0f} ms, "
+                f"mean {1000 * self.latency_mean_s:.0f} ms")
 
 
 class LiveLoop:
@@ -253,10 +255,11 @@ class LiveLoop:
 
     def report(self) -> LiveReport:
         latencies = np.array(self._latencies)
-        mean, p95 = (float(latencies.mean()), float(np.percentile(latencies, 95))) if len(latencies) else (math.nan, math.nan)
+        mean, p50, p95 = ((float(latencies.mean()), float(np.percentile(latencies, 50)), float(np.percentile(latencies, 95)))
+                          if len(latencies) else (math.nan, math.nan, math.nan))
         end = self._ended if self._ended is not None else time.monotonic()
         seconds = 0.0 if self._started is None else end - self._started
-        return LiveReport(self._captured, len(latencies), self._dropped, self._queue.high_water, mean, p95, seconds)
+        return LiveReport(self._captured, len(latencies), self._dropped, self._queue.high_water, mean, p50, p95, seconds)
 
     def __enter__(self) -> "LiveLoop":
         return self

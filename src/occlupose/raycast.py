@@ -121,8 +121,8 @@ class RegionOfInterest:
         rows, cols = np.flatnonzero(silhouette.any(axis=1)), np.flatnonzero(silhouette.any(axis=0))
         box = np.array([rows[0], rows[-1] + 1, cols[0], cols[-1] + 1] if rows.size else [0, 0, 0, 0], dtype=np.int64)
         pad = 1e-12
-        x_bounds = np.stack([rays[:, :, 0].min(axis=0) - pad, rays[:, :, 0].max(axis=0) + pad], axis=1)
-        y_bounds = np.stack([rays[:, :, 1].min(axis=1) - pad, rays[:, :, 1].max(axis=1) + pad], axis=1)
+        x_bounds = _monotone(np.stack([rays[:, :, 0].min(axis=0) - pad, rays[:, :, 0].max(axis=0) + pad], axis=1))
+        y_bounds = _monotone(np.stack([rays[:, :, 1].min(axis=1) - pad, rays[:, :, 1].max(axis=1) + pad], axis=1))
         grid = (np.arange(0, camera.shape[1], s, dtype=np.int64), np.arange(0, camera.shape[0], s, dtype=np.int64))
         arrays = (rays, depth, silhouette, soft_ok, box, x_bounds, y_bounds) + grid
         for array in arrays:
@@ -200,16 +200,38 @@ def _sphere_range(c, cz, r):
 
 @njit_strict_serial
 def _index_range(bounds, lo, hi):
-    """Half-open range of the indices whose ray bounds meet [lo, hi]; (0, 0) when none do."""
-    first, last = -1, -1
-    for i in range(bounds.shape[0]):
-        if bounds[i, 1] >= lo and bounds[i, 0] <= hi:
-            if first < 0:
-                first = i
-            last = i
-    if first < 0:
+    """Half-open range of the indices whose ray bounds meet [lo, hi]; (0, 0) when none do. The bounds are
+    non-decreasing (:func:`_monotone`): those with an upper bound >= lo follow one another to the end, those with a
+    lower bound <= hi from the start, so two bisections find the range."""
+    n = bounds.shape[0]
+    a, b = 0, n  # the first index whose upper bound reaches lo
+    while a < b:
+        m = (a + b) // 2
+        if bounds[m, 1] >= lo:
+            b = m
+        else:
+            a = m + 1
+    first = a
+    a, b = 0, n  # one past the last index whose lower bound is <= hi
+    while a < b:
+        m = (a + b) // 2
+        if bounds[m, 0] <= hi:
+            a = m + 1
+        else:
+            b = m
+    if first >= a:
         return 0, 0
-    return first, last + 1
+    return first, a
+
+
+def _monotone(bounds: np.ndarray) -> np.ndarray:
+    """Per-column (or per-row) ray bounds ``(n, 2)`` widened to non-decreasing ones: each lower bound the least of
+    those from it on, each upper bound the greatest of those up to it. A lens that keeps the image's order (any
+    real one) leaves them as they are; otherwise they only grow, and a part's rectangle with them."""
+    out = np.empty_like(bounds)
+    out[:, 0] = np.minimum.accumulate(bounds[::-1, 0])[::-1]
+    out[:, 1] = np.maximum.accumulate(bounds[:, 1])
+    return out
 
 
 @njit_strict_serial
