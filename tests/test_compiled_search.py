@@ -20,8 +20,10 @@ from occlupose.scoring import Scorer, active_dofs, state_model
 from occlupose.tracker import Tracker, TrackerConfig
 from occlupose.grid import GridBox
 
-CAMS = (Camera.look_at("front", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7)),
-        Camera.look_at("side", Intrinsics(150.0, 150.0, 63.5, 47.5, 128, 96), eye=(3.0, 0.5, 2.4), target=(0.0, 0.5, 0.8)))
+# the side camera first: its region of interest is the smaller, so the second camera's bases outgrow the first's
+# buffer (the kernel's growing path)
+CAMS = (Camera.look_at("side", Intrinsics(150.0, 150.0, 63.5, 47.5, 128, 96), eye=(3.0, 0.5, 2.4), target=(0.0, 0.5, 0.8)),
+        Camera.look_at("front", Intrinsics(160.0, 160.0, 79.5, 59.5, 160, 120), eye=(0.0, -2.9, 2.0), target=(0.0, 1.0, 0.7)))
 
 
 def test_pairwise_sums_as_numpy_does():
@@ -90,7 +92,7 @@ def test_the_compiled_stage_gives_the_python_engines_frames_bit_for_bit(method, 
 
 
 def test_the_tracker_gives_the_same_poses_with_either_engine(monkeypatch):
-    cam = CAMS[0]
+    cam = CAMS[1]
     room = (Box((-3, -3, -0.1), (3, 3, 0.0), "floor"), Box((-3, 3, 0), (3, 3.1, 3), "wall"))
     blob = Blob((-1.0, 0.5), (1.0, 0.5), start_frame=0, end_frame=20, height_m=1.75, radius_m=0.2)
     scene = Scene((cam,), room, (blob,), n_frames=14)
@@ -112,7 +114,7 @@ def test_the_tracker_gives_the_same_poses_with_either_engine(monkeypatch):
 
 def test_the_python_engine_runs_a_plain_log_weight_and_the_compiled_one_copies_nothing_it_is_given():
     visible = np.ones(N_PARTS, bool)
-    scorer, truth = _observed_scorer(visible, CAMS[:1])
+    scorer, truth = _observed_scorer(visible, CAMS[1:])
     filt = ParticleFilter(state_model(), make_filter("ours", n_particles=30, n_layers=2))
     rng = np.random.default_rng(2)
     filt.init(truth, np.full(truth.size, 0.05), rng)

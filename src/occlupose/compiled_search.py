@@ -308,7 +308,8 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
                 h, wd = max(box[1] - box[0], 0), max(box[3] - box[2], 0)
                 if base_z.size < size + n_bases * h * wd:
                     grown = np.empty(2 * (size + n_bases * h * wd))
-                    grown[:size] = base_z[:size]
+                    for t in range(size):  # (a slice copy here trips numba's parallel size analysis)
+                        grown[t] = base_z[t]
                     base_z = grown
                 zb = base_z[size:size + n_bases * h * wd].reshape((n_bases, h, wd))
                 zb[:] = _FAR
