@@ -10,7 +10,7 @@ frame (stages 1, 2 and 3 separately) after a warm-up that compiles the kernels:
 3. OURS with ``examples/fast.toml`` (the likelihood's pixels every 8), one person;
 4. without ``--quick``: OURS with 50, 100 and 400 particles; with ``--strides F ...``: pixels every F.
 
-Every row is run by a fresh process, once with this checkout's code and, with ``--baseline REV``
+Every row is run by a fresh process (``--repeats`` times), with this checkout's code and, with ``--baseline REV``
 (default: the last commit before issue 20's compiled stage), once with that commit's code, checked out
 into a git worktree under ``--cache``: the two alternate row by row, so both see the same machine. The
 ratio is the baseline's median total time over this code's. ``--baseline none`` skips it.
@@ -95,6 +95,14 @@ def run_row(spec: dict, src: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _median_of(runs: list[dict]) -> dict:
+    """The median over repeats of each stage's median and p90, the largest peak memory."""
+    import numpy as np
+
+    return {"median": np.median([r["median"] for r in runs], axis=0).tolist(), "p90": np.median([r["p90"] for r in runs], axis=0).tolist(),
+            "frames": runs[0]["frames"], "peak_mb": max(r["peak_mb"] for r in runs)}
+
+
 def baseline_tree(rev: str, cache: Path) -> Path:
     """A worktree of ``rev`` under ``cache`` (made once); returns its ``src``."""
     tree = cache / f"baseline-{rev}"
@@ -125,6 +133,8 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["ours", "apf", "ps"])
     parser.add_argument("--strides", nargs="*", default=[], metavar="F", type=int, help="OURS with the likelihood's pixels every F")
     parser.add_argument("--baseline", default=PREVIOUS, help=f"a git revision to time in the same run (default {PREVIOUS}), or none")
+    parser.add_argument("--repeats", type=int, default=1, help="run each row this many times, alternating the two codes; "
+                        "the table gives the median of the repeats' medians (and p90s)")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -144,8 +154,13 @@ def main() -> None:
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     for label, spec in rows(args, args.cache):
-        base = run_row(spec, base_src) if base_src is not None else None
-        new = run_row(spec, ROOT / "src")
+        bases, news = [], []
+        for _ in range(args.repeats):
+            if base_src is not None:
+                bases.append(run_row(spec, base_src))
+            news.append(run_row(spec, ROOT / "src"))
+        base = _median_of(bases) if bases else None
+        new = _median_of(news)
         cells = [f"{m:.1f} ({p:.1f})" for m, p in zip(new["median"], new["p90"])]
         line = (f"| {label} | " + " | ".join(cells) + f" | {1000 / new['median'][3]:.1f} | {new['frames']} |"
                 f" {new['peak_mb']:.0f} |")
