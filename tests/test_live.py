@@ -236,7 +236,7 @@ def test_occlupose_record_and_track_live_replay(sequence_dir, tmp_path, capsys):
     assert main(["track", "--live", f"replay:{sequence_dir}", "--out", str(out), "--particles", "20", "--layers", "1",
                  "--queue", "1", "--quiet"]) == 0
     text = capsys.readouterr().out
-    assert "captured frames processed" in text and "dropped; latency capture to estimate: mean" in text
+    assert "captured frames processed" in text and "dropped; latency capture to estimate: p50" in text and "p95" in text
     frames = [json.loads(line)["frame"] for line in out.read_text().splitlines()]
     assert frames and frames == sorted(set(frames)) and set(frames) <= set(range(10))
     assert main(["track", "--out", str(tmp_path / "x.jsonl")]) == 2
