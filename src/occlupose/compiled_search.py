@@ -256,7 +256,7 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
                   offsets, inv_d, mismatch, soft, occl, xw, w, lw):
     """Every layer of one stage on the particles ``x : (N, dim)`` (in place: the resampled set on return); the last
     layer's weighted set into ``xw``, ``w``, ``lw``. Cameras come flattened: camera c's grid of ``shapes[c]`` starts at
-    ``offsets[c]`` pixels in ``depth``, ``silhouette``, ``soft_ok`` (and twice that in ``rays``), its columns at
+    ``offsets[c, 0]`` pixels in ``depth``, ``silhouette``, ``soft_ok`` (and twice that in ``rays``), its columns at
     ``offsets[c, 1]`` in ``x_bounds``, its rows at ``offsets[c, 2]`` in ``y_bounds``."""
     n, dim = x.shape
     n_parts = radii.shape[0]
