@@ -10,6 +10,7 @@ import pytest
 
 from occlupose.body import N_PARTS, PART_NAMES, BodyShape, forward_kinematics, neutral_pose
 from occlupose.camera import Camera, Intrinsics
+from occlupose._jit import drop_stale_cache
 from occlupose.compiled_search import _pairwise
 from occlupose.filters import ParticleFilter, make_filter
 from occlupose.hypotheses import Likelihood, LikelihoodParams
@@ -126,3 +127,29 @@ def test_the_python_engine_runs_a_plain_log_weight_and_the_compiled_one_copies_n
     plain.init(truth, np.full(truth.size, 0.05), np.random.default_rng(2))
     out = plain.step(lambda p, d: -np.sum((p - truth) ** 2, axis=1), np.random.default_rng(4))
     assert np.abs(out.mean - truth).max() < 0.2
+
+
+def test_a_cached_kernel_is_dropped_when_a_module_it_calls_into_changes(tmp_path):
+    """Numba's cache checks a function's own file only; a kernel inlining a changed kernel of another module
+    would load stale machine code (it crashed the tracker once)."""
+    module, dependency = tmp_path / "kernels.py", tmp_path / "helpers.py"
+    module.write_text("x = 1\n")
+    dependency.write_text("y = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    mine = [cache / "kernels._f-3.py311.nbi", cache / "kernels._f-3.py311.1.nbc"]
+    other = cache / "helpers._g-1.py311.nbi"
+
+    def write():
+        for f in mine + [other]:
+            f.write_text("cached")
+
+    write()
+    drop_stale_cache(str(module), [str(dependency)])  # nothing recorded yet: dropped, the sources recorded
+    assert not any(f.exists() for f in mine) and other.exists()
+    write()
+    drop_stale_cache(str(module), [str(dependency)])  # the same sources: kept
+    assert all(f.exists() for f in mine)
+    dependency.write_text("y = 2\n")
+    drop_stale_cache(str(module), [str(dependency)])  # a dependency changed: dropped
+    assert not any(f.exists() for f in mine) and other.exists()

@@ -24,13 +24,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import njit_strict_parallel, njit_strict_serial, prange
+from . import _jit, body, filters, hypotheses, raycast
+from ._jit import drop_stale_cache, njit_strict_parallel, njit_strict_serial, prange
 from .body import _fk_one
 from .filters import _anneal_kernel
 from .hypotheses import _over_one, _score, _sigma_one
 from .raycast import _COLUMNS, _FAR, _grow, _prepare, _zbuffer
 
 __all__ = ["CompiledViews", "search_stage"]
+
+# the stage kernel inlines kernels of these modules: its cached code is dropped when one of them changes
+drop_stale_cache(__file__, [m.__file__ for m in (_jit, body, filters, hypotheses, raycast)])
 
 
 # ---------------------------------------------------------------------------------------------

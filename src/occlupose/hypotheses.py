@@ -42,11 +42,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ._jit import njit_strict_parallel, njit_strict_serial, prange
+from . import _jit, raycast
+from ._jit import drop_stale_cache, njit_strict_parallel, njit_strict_serial, prange
 from .camera import Camera
 from .raycast import _COLUMNS, _FAR, _HIT, RegionOfInterest, _check_hypotheses, _grow, _prepare, _world, _zbuffer, check_stride, render
 
 __all__ = ["LikelihoodParams", "Likelihood", "RenderedBase", "sigma", "render_bases", "sigma_over_base", "log_likelihood"]
+
+# the likelihood's kernels inline the renderer's: their cached code is dropped when it changes
+drop_stale_cache(__file__, [_jit.__file__, raycast.__file__])
 
 @dataclass(frozen=True)
 class LikelihoodParams:
