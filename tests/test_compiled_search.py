@@ -119,10 +119,12 @@ def test_the_python_engine_runs_a_plain_log_weight_and_the_compiled_one_copies_n
     filt = ParticleFilter(state_model(), make_filter("ours", n_particles=30, n_layers=2))
     rng = np.random.default_rng(2)
     filt.init(truth, np.full(truth.size, 0.05), rng)
-    before = filt.particles.copy()
+    given = filt.particles
+    before = given.copy()
     estimate = filt.step(scorer, copy.deepcopy(rng))
-    np.testing.assert_array_equal(filt.particles.shape, before.shape)
-    assert not np.shares_memory(estimate.particles, before) and np.isfinite(estimate.log_weights).all()
+    np.testing.assert_array_equal(given, before)  # the set it was given is left as it was
+    assert filt.particles.shape == before.shape and not np.array_equal(filt.particles, before)
+    assert not np.shares_memory(estimate.particles, given) and np.isfinite(estimate.log_weights).all()
     plain = ParticleFilter(state_model(), make_filter("ours", n_particles=30, n_layers=2))
     plain.init(truth, np.full(truth.size, 0.05), np.random.default_rng(2))
     out = plain.step(lambda p, d: -np.sum((p - truth) ** 2, axis=1), np.random.default_rng(4))

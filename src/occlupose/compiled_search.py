@@ -225,14 +225,7 @@ def _distinct(x, own, ids):
                 count += 1
             ids[p] = found
         i = j
-    # numbered by first appearance, as the Python engine numbers them (the numbering changes no value)
-    order_b = np.argsort(reps[:count], kind="mergesort")
-    renumber = np.empty(count, dtype=np.int64)
-    for k in range(count):
-        renumber[order_b[k]] = k
-    for p in range(n):
-        ids[p] = renumber[ids[p]]
-    return np.sort(reps[:count])
+    return reps[:count]  # in hash order: how the bases are numbered changes no value
 
 
 @njit_strict_serial
@@ -262,13 +255,12 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
     layer's weighted set into ``xw``, ``w``, ``lw``. Cameras come flattened: camera c's grid of ``shapes[c]`` starts at
     ``offsets[c, 0]`` pixels in ``depth``, ``silhouette``, ``soft_ok`` (and twice that in ``rays``), its columns at
     ``offsets[c, 1]`` in ``x_bounds``, its rows at ``offsets[c, 2]`` in ``y_bounds``."""
-    n, dim = x.shape
+    n = x.shape[0]
     n_parts = radii.shape[0]
     segs = np.empty((n, n_parts, 2, 3))
     ids = np.zeros(n, dtype=np.int64)
     index = np.empty(n, dtype=np.int64)
     scratch = np.empty(n)
-    x_old = np.empty_like(x)
     ids_old = np.empty_like(ids)
     base_rows = np.empty((n, own.size))
     # the bases of each camera c: its box (4,), its z-buffers (B, h, w) flattened from base_at[c] in base_z, its
@@ -345,7 +337,7 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
                 else:
                     fit += _sigma_one(segs[p], Ts[c], radii, visible, cam_rays, x_bounds[ox:ox + nu], y_bounds[oy:oy + nv],
                                       cam_depth, cam_sil, cam_soft, roi_boxes[c], inv_d, mismatch, soft, occl)
-            squares = np.empty(max(dim, n_parts))
+            squares = np.empty(n_parts)
             lw[p] = _log_weight(fit, x[p], segs[p], radii, squares, limb0, prior, yaw, yaw_target, yaw_prior, floor_z,
                                 floor_prior, crown_z, crown_prior, crown_margin)
         if survival < 0 or lw.max() == lw.min():  # anneal_beta: 1 when every weight is equal
@@ -357,13 +349,12 @@ def _stage_kernel(x, dofs, moving, std, lower, upper, periodic, noise, uniforms,
             beta = _anneal_kernel(scratch, n, survival, 60)
         _weights(lw, beta, w)
         alpha = _survival(w, scratch)
-        xw[:, :] = x
+        xw[:, :] = x  # the weighted set, and what the resampling copies from
         _systematic(w, uniforms[m], scratch, index)
-        x_old[:, :] = x
         ids_old[:] = ids
         for p in range(n):  # resample the moving columns, and each particle's base with them
             for d in moving:
-                x[p, d] = x_old[index[p], d]
+                x[p, d] = xw[index[p], d]
             ids[p] = ids_old[index[p]]
         scale *= np.sqrt(alpha)
 

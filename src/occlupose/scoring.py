@@ -60,8 +60,7 @@ class Scorer:
 
     def __call__(self, particles: np.ndarray, dofs: np.ndarray) -> np.ndarray:
         segments = forward_kinematics(particles, self.shape).segments
-        moved = moved_parts(dofs) & self.visible
-        fixed = self.visible & ~moved
+        moved, fixed = self._split(dofs)
         if not fixed.any() or not moved.any():  # the torso's partition moves every part
             fit = self.likelihood.sigma(segments, self.radii, self.visible)
         else:
@@ -72,10 +71,9 @@ class Scorer:
         # they walk, so while the label walks a prior on the yaw keeps the body from turning round;
         # otherwise a weak one prefers facing the cameras to facing away (a tie-breaker)
         log_w = -fit - self.prior * np.sum(particles[:, LIMB_DOFS] ** 2, axis=1)
-        if self.heading is not None and self.heading_prior > 0:
-            log_w = log_w - self.heading_prior * (1.0 - np.cos(particles[:, YAW] - self.heading))
-        elif self.heading is None and self.facing is not None and self.facing_prior > 0:
-            log_w = log_w - self.facing_prior * (1.0 - np.cos(particles[:, YAW] - self.facing))
+        yaw_target, yaw_prior = self._yaw_prior()
+        if yaw_prior > 0:
+            log_w = log_w - yaw_prior * (1.0 - np.cos(particles[:, YAW] - yaw_target))
         if self.floor_prior > 0:  # nothing of a body goes through the floor (a body sunk to its knees fits a label's top)
             log_w = log_w - self.floor_prior * floor_penetration(segments, self.radii, self.floor_z)
         if self.crown_z is not None and self.crown_prior > 0:  # nor does it stay under its own head's measured top
@@ -85,22 +83,29 @@ class Scorer:
     def search_stage(self, x, stage, model, std, moving, rng):
         """One stage of the filter (:func:`occlupose.filters._search`) in one compiled call, the same particles as
         the Python engine calling :meth:`__call__` layer by layer (:mod:`occlupose.compiled_search`)."""
-        moved = moved_parts(stage.dofs) & self.visible
-        fixed = self.visible & ~moved
-        own = sorted(d for p in np.flatnonzero(fixed) for d in PART_DOFS[p])
-        if self.heading is not None and self.heading_prior > 0:
-            yaw_target, yaw_prior = self.heading, self.heading_prior
-        elif self.heading is None and self.facing is not None and self.facing_prior > 0:
-            yaw_target, yaw_prior = self.facing, self.facing_prior
-        else:
-            yaw_target, yaw_prior = 0.0, 0.0
+        moved, fixed = self._split(stage.dofs)
+        yaw_target, yaw_prior = self._yaw_prior()
         crown = self.crown_z is not None and self.crown_prior > 0
         return search_stage(x, stage, model, std, moving, rng, views=self._compiled_views(),
                             params=self.likelihood.params, geometry=self.shape._geometry(), radii=self.radii,
-                            visible=np.ascontiguousarray(self.visible, dtype=np.bool_), moved=moved, fixed=fixed, own=own,
+                            visible=np.ascontiguousarray(self.visible, dtype=np.bool_), moved=moved, fixed=fixed,
+                            own=_own_dofs(fixed),
                             limb0=int(LIMB_DOFS[0]), prior=self.prior, yaw=YAW, yaw_target=yaw_target, yaw_prior=yaw_prior,
                             floor_z=self.floor_z, floor_prior=self.floor_prior, crown_z=self.crown_z if crown else 0.0,
                             crown_prior=self.crown_prior if crown else 0.0, crown_margin=CROWN_MARGIN_M)
+
+    def _split(self, dofs) -> tuple[np.ndarray, np.ndarray]:
+        """The visible parts that ``dofs`` move, and the visible parts they leave fixed."""
+        moved = moved_parts(dofs) & self.visible
+        return moved, self.visible & ~moved
+
+    def _yaw_prior(self) -> tuple[float, float]:
+        """``(target, weight)`` of the yaw prior: the walking heading, else facing the cameras; weight 0: none."""
+        if self.heading is not None and self.heading_prior > 0:
+            return self.heading, self.heading_prior
+        if self.heading is None and self.facing is not None and self.facing_prior > 0:
+            return self.facing, self.facing_prior
+        return 0.0, 0.0
 
     def _compiled_views(self) -> CompiledViews:
         if self._views is None:
@@ -109,10 +114,7 @@ class Scorer:
 
     def _bases_for(self, particles, segments, dofs, fixed):
         """The bases (fixed parts of each distinct particle) and each particle's base index."""
-        # the fixed parts' segments depend on their own DOFs only (their ancestors are fixed too);
-        # hidden parts' columns are not resampled, so they must not enter the key
-        own = sorted(d for p in np.flatnonzero(fixed) for d in PART_DOFS[p])
-        rows = np.ascontiguousarray(particles[:, own])
+        rows = np.ascontiguousarray(particles[:, _own_dofs(fixed)])
         keys = rows.view(np.dtype((np.void, rows.itemsize * rows.shape[1]))).ravel().tolist()  # each row's bytes
         dofs_key = np.asarray(dofs).tobytes()
         stale = dofs_key != self._dofs_key or not self._keys.keys() >= set(keys)
@@ -124,6 +126,12 @@ class Scorer:
             self._bases = self.likelihood.render_bases(segments[firsts], self.radii, fixed)
             self._dofs_key = dofs_key
         return self._bases, index
+
+
+def _own_dofs(parts: np.ndarray) -> list[int]:
+    """The DOFs of the ``parts`` themselves, sorted: what a partition's fixed parts' segments depend on (their
+    ancestors are fixed too); hidden parts' columns are not resampled, so they stay out of the bases' keys."""
+    return sorted(d for p in np.flatnonzero(parts) for d in PART_DOFS[p])
 
 
 def floor_penetration(segments: np.ndarray, radii: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
